@@ -1,0 +1,49 @@
+"""The ``mocap`` command: one subcommand per module in this package.
+
+Each ``mocap/cli/_<name>.py`` module defines ``register(subparsers)``, which adds its
+subcommand(s) with ``set_defaults(func=...)``; ``func(args) -> int`` is the exit status.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+# Subcommand modules, in help order. A module is listed here once it exists.
+_MODULES = ("_calib", "_synth", "_train_color", "_run")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mocap", description="Real-time markerless motion capture on rpv_async."
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in _MODULES:
+        try:
+            module = importlib.import_module(f"mocap.cli.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"mocap.cli.{name}":
+                continue  # not built yet
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args))
+    except (FileNotFoundError, ValueError) as exc:
+        # Bad input gets a one-line message naming what is wrong, no traceback.
+        print(f"mocap {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

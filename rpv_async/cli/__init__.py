@@ -1,0 +1,1 @@
+"""Command-line entry points: ``rpv-node``, ``rpv-sim``, ``rpv-conn``."""

@@ -1,0 +1,299 @@
+"""3-D positions from 2-D observations (paper section 3.3.4, eq. 5; SPEC Part 2 step 5).
+
+Two methods:
+
+- :func:`nearest_point_on_ray` is the paper's eq. 5 as written: with each ray as a line in
+  normalised Plücker form ``m_j = d_j / sqrt(1 + |o_j x d_j|²)``,
+  ``n_j = (o_j x d_j) / sqrt(1 + |o_j x d_j|²)``, the point on ray 1 nearest ray 2 is::
+
+      T = o_1 - ((d_1 x m_2) · (o_1 x m_2 - n_2)) / |d_1 x m_2|² · d_1          (5)
+
+  (A point X lies on line 2 iff ``X x m_2 = n_2``; eq. 5 is the least-squares ``t_1`` of
+  that condition along ray 1, and the normalisation cancels out of the ratio.) The distance
+  between the two rays comes with it as a quality measure.
+- :func:`triangulate_views` is N-view linear least squares (DLT) on undistorted normalised
+  coordinates that skips NaN views, reports each view's reprojection error in pixels, and can
+  drop the worst view when its error is far above the rest.
+
+Degenerate input gives NaN points with a flag saying why, never a far-away "solution":
+parallel rays (``parallel``), a solution at infinity (``at_infinity``), and a solution
+behind a camera that saw it (``behind``). Everything is vectorised over points.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from mocap.geometry.camera import Camera, CameraGroup
+
+__all__ = [
+    "RayPair",
+    "Triangulation",
+    "nearest_point_on_ray",
+    "ray_distance",
+    "triangulate_dlt",
+    "triangulate_pair",
+    "triangulate_views",
+]
+
+F64 = NDArray[np.float64]
+Bool = NDArray[np.bool_]
+
+# |sin(angle)| between two rays below which they count as parallel (~0.006 degrees).
+_PARALLEL_SIN = 1e-4
+
+
+def _as_rays(value: ArrayLike, name: str) -> F64:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim == 1:
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"{name}: expected shape (N, 3), got {arr.shape}")
+    return arr
+
+
+def _cross(a: F64, b: F64) -> F64:
+    """Row-wise cross product of (N, 3) arrays (np.cross costs ~10x more on small arrays)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
+def _plucker(o: F64, d: F64) -> tuple[F64, F64]:
+    """The paper's normalised line coordinates (m_j, n_j) of rays o + t d, each (N, 3)."""
+    moment = _cross(o, d)
+    scale = np.sqrt(1.0 + np.sum(moment * moment, axis=1, keepdims=True))
+    return d / scale, moment / scale
+
+
+@dataclasses.dataclass(frozen=True)
+class RayPair:
+    """Result of :func:`nearest_point_on_ray` for N ray pairs.
+
+    Attributes:
+        points: (N, 3) eq. 5's point on ray 1 nearest ray 2 (metres); NaN where ``parallel``
+            or ``behind`` (or the input was NaN).
+        distance: (N,) shortest distance between the two rays (metres); finite for parallel
+            rays too (the distance between the lines), NaN for NaN input.
+        t1, t2: (N,) ray parameters of the nearest points (metres along the unit directions;
+            negative means behind that ray's origin, i.e. behind the camera).
+        parallel: (N,) the rays are (nearly) parallel, so no unique nearest point exists.
+        behind: (N,) the nearest points lie behind either ray's origin.
+    """
+
+    points: F64
+    distance: F64
+    t1: F64
+    t2: F64
+    parallel: Bool
+    behind: Bool
+
+    @property
+    def ok(self) -> Bool:
+        """(N,) a usable point was found."""
+        return np.all(np.isfinite(self.points), axis=1)
+
+
+def nearest_point_on_ray(o1: ArrayLike, d1: ArrayLike, o2: ArrayLike, d2: ArrayLike) -> RayPair:
+    """The paper's eq. 5: for each pair of rays, the point on ray 1 nearest ray 2.
+
+    All inputs are (N, 3) (a single (3,) is accepted), origins in metres, directions unit
+    vectors (they are normalised here anyway). See :class:`RayPair` for the outputs.
+    """
+    o1a, o2a = _as_rays(o1, "o1"), _as_rays(o2, "o2")
+    d1a, d2a = _as_rays(d1, "d1"), _as_rays(d2, "d2")
+    d1a = d1a / np.linalg.norm(d1a, axis=1, keepdims=True)
+    d2a = d2a / np.linalg.norm(d2a, axis=1, keepdims=True)
+    m1, n1 = _plucker(o1a, d1a)
+    m2, n2 = _plucker(o2a, d2a)
+
+    def t_on_first(o: F64, d: F64, m: F64, n: F64) -> tuple[F64, F64]:
+        c = _cross(d, m)
+        den = np.sum(c * c, axis=1)
+        num = np.sum(c * (_cross(o, m) - n), axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return -num / den, den
+
+    t1, den1 = t_on_first(o1a, d1a, m2, n2)
+    t2, _ = t_on_first(o2a, d2a, m1, n1)
+    # |d1 x m2|² = sin² / (1 + |o2 x d2|²): undo the normalisation to test the angle itself.
+    sin2 = den1 * (1.0 + np.sum(_cross(o2a, d2a) ** 2, axis=1))
+    parallel = sin2 < _PARALLEL_SIN**2
+    p1 = o1a + t1[:, None] * d1a
+    p2 = o2a + t2[:, None] * d2a
+    distance = np.linalg.norm(p1 - p2, axis=1)
+    # Parallel lines: the distance from o1 to line 2 is the same everywhere along them.
+    w = o1a - o2a
+    dist_par = np.linalg.norm(w - np.sum(w * d2a, axis=1, keepdims=True) * d2a, axis=1)
+    distance = np.where(parallel, dist_par, distance)
+    behind = ~parallel & ((t1 <= 0.0) | (t2 <= 0.0))
+    points = np.where((parallel | behind)[:, None], np.nan, p1)
+    t1 = np.where(parallel, np.nan, t1)
+    t2 = np.where(parallel, np.nan, t2)
+    return RayPair(points, distance, t1, t2, parallel, behind)
+
+
+def ray_distance(o1: ArrayLike, d1: ArrayLike, o2: ArrayLike, d2: ArrayLike) -> F64:
+    """(N,) shortest distance between rays (lines) 1 and 2, metres (see :class:`RayPair`)."""
+    return nearest_point_on_ray(o1, d1, o2, d2).distance
+
+
+def triangulate_pair(cam1: Camera, cam2: Camera, uv1: ArrayLike, uv2: ArrayLike) -> RayPair:
+    """Eq. 5 from pixels: back-project (N, 2) pixels of two cameras and intersect the rays."""
+    o1, d1 = cam1.rays(uv1)
+    o2, d2 = cam2.rays(uv2)
+    return nearest_point_on_ray(o1, d1, o2, d2)
+
+
+def triangulate_dlt(P: ArrayLike, x: ArrayLike, min_views: int = 2) -> F64:
+    """Linear N-view triangulation (homogeneous DLT, smallest singular vector).
+
+    ``P`` is (C, 3, 4) projection matrices, ``x`` (C, N, 2) image points in the same
+    coordinates (pixels with ``P = K[R|t]``, or undistorted normalised coordinates with
+    ``[R|t]``); NaN rows are skipped. Each view contributes the rows ``x P_3 - P_1`` and
+    ``y P_3 - P_2``, as ``cv2.triangulatePoints`` does, so two views give its answer.
+    Returns (N, 4) homogeneous points (unit norm; all NaN where fewer than ``min_views``).
+    """
+    Pa = np.asarray(P, dtype=np.float64)
+    xa = np.asarray(x, dtype=np.float64)
+    if Pa.ndim != 3 or Pa.shape[1:] != (3, 4):
+        raise ValueError(f"P: expected shape (C, 3, 4), got {Pa.shape}")
+    if xa.ndim != 3 or xa.shape[0] != Pa.shape[0] or xa.shape[2] != 2:
+        raise ValueError(f"x: expected shape ({Pa.shape[0]}, N, 2), got {xa.shape}")
+    seen = np.all(np.isfinite(xa), axis=2)  # (C, N)
+    xs = np.where(seen[..., None], xa, 0.0)
+    # rows (C, N, 2, 4): x_c * P_c[2] - P_c[0:2]
+    rows = xs[..., :, None] * Pa[:, None, None, 2, :] - Pa[:, None, :2, :]
+    rows = rows * seen[..., None, None]
+    A = rows.transpose(1, 0, 2, 3).reshape(xa.shape[1], -1, 4)  # (N, 2C, 4)
+    _, _, vh = np.linalg.svd(A)
+    X = vh[:, -1, :]
+    enough = seen.sum(axis=0) >= max(2, min_views)
+    X[~enough] = np.nan
+    return X
+
+
+@dataclasses.dataclass(frozen=True)
+class Triangulation:
+    """Result of :func:`triangulate_views` for N points seen by C cameras.
+
+    Attributes:
+        points: (N, 3) world points, metres; NaN where fewer than ``min_views`` usable views,
+            at infinity, or behind a camera whose view was used.
+        errors: (C, N) reprojection error of each used view, pixels; NaN for unused views.
+        used: (C, N) the view took part in the final solution.
+        n_views: (N,) number of views used.
+        dropped: (N,) a view was dropped by the robust mode (it is ``False`` in ``used``).
+        behind: (N,) the solution lay behind a camera that saw it (point set to NaN).
+        at_infinity: (N,) the rays were (nearly) parallel: no finite solution (NaN).
+    """
+
+    points: F64
+    errors: F64
+    used: Bool
+    n_views: NDArray[np.int64]
+    dropped: Bool
+    behind: Bool
+    at_infinity: Bool
+
+    @property
+    def mean_error(self) -> F64:
+        """(N,) mean reprojection error over the used views, pixels (NaN if none)."""
+        ok = self.used & np.isfinite(self.errors)
+        total = np.where(ok, self.errors, 0.0).sum(axis=0)
+        count = ok.sum(axis=0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(count > 0, total / count, np.nan)
+
+
+def _solve(group: CameraGroup, xy: F64, uv: F64, use: Bool) -> tuple[F64, F64, Bool, Bool]:
+    """DLT on the views in ``use``; returns points, errors (C,N), behind, at_infinity."""
+    xy_masked = np.where(use[..., None], xy, np.nan)
+    Xh = triangulate_dlt(group.extrinsics, xy_masked)
+    w = Xh[:, 3]
+    # Homogeneous w ~ 0: the views' rays meet at infinity (parallel). The scale of the
+    # camera centres sets what "small" means: |X| would exceed ~1e6 scene sizes.
+    scale = 1.0 + float(np.max(np.abs(group.centers)))
+    at_inf = np.abs(w) * 1e6 * scale < np.linalg.norm(Xh[:, :3], axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        X = Xh[:, :3] / w[:, None]
+    X[at_inf] = np.nan
+    depth = group.depth(X)  # (C, N)
+    behind = np.any(use & ~(depth > 0.0), axis=0) & ~at_inf & np.all(np.isfinite(X), axis=1)
+    X[behind] = np.nan
+    proj = group.project(X)
+    errors = np.linalg.norm(proj - uv, axis=2)
+    errors = np.where(use, errors, np.nan)
+    return X, errors, behind, at_inf
+
+
+def triangulate_views(
+    group: CameraGroup,
+    uv: ArrayLike,
+    min_views: int = 2,
+    *,
+    robust: bool = False,
+    robust_ratio: float = 4.0,
+    robust_min_px: float = 2.0,
+) -> Triangulation:
+    """Triangulate points seen by the cameras of ``group``.
+
+    ``uv`` is (C, N, 2) distorted pixels, NaN where camera c did not see point n. Pixels are
+    undistorted, then solved by DLT in normalised coordinates (each view weighted alike).
+    With ``robust=True``, a point seen by at least ``min_views + 1`` (and >= 3) cameras has
+    its worst view (largest reprojection error, if above ``robust_min_px``) left out and is
+    re-solved; the drop is kept when the left-out view misses the new point by more than
+    ``robust_min_px`` and by more than ``robust_ratio`` times the largest error of the views
+    kept. One bad view (a mislabelled blob, a reflection) then cannot drag the point away,
+    while ordinary noise never triggers a drop.
+    """
+    uva = np.asarray(uv, dtype=np.float64)
+    if uva.ndim != 3 or uva.shape[0] != len(group) or uva.shape[2] != 2:
+        raise ValueError(f"uv: expected shape ({len(group)}, N, 2), got {uva.shape}")
+    if min_views < 2:
+        raise ValueError(f"min_views must be >= 2, got {min_views}")
+    xy = group.undistort_points(uva)
+    use = np.all(np.isfinite(xy), axis=2)
+    X, errors, behind, at_inf = _solve(group, xy, uva, use)
+    n_points = uva.shape[1]
+    dropped = np.zeros(n_points, dtype=bool)
+    if robust:
+        n_seen = use.sum(axis=0)
+        cols = np.arange(n_points)
+        err = np.where(use, errors, -np.inf)
+        worst = np.argmax(err, axis=0)  # (N,)
+        worst_err = err[worst, cols]
+        candidates = (
+            np.all(np.isfinite(X), axis=1)
+            & (n_seen >= max(3, min_views + 1))
+            & (worst_err > robust_min_px)
+        )
+        if np.any(candidates):
+            idx = np.flatnonzero(candidates)
+            use2 = use[:, idx].copy()
+            use2[worst[idx], np.arange(idx.size)] = False
+            X2, e2, b2, i2 = _solve(group, xy[:, idx], uva[:, idx], use2)
+            # The left-out view's error against the solution without it: an outlier stays
+            # far off while the remaining views now agree among themselves.
+            held_out = np.linalg.norm(
+                group.project(X2)[worst[idx], np.arange(idx.size)] - uva[worst[idx], idx], axis=1
+            )
+            # -inf where no kept view has an error (the re-solve failed): then held_out is
+            # NaN and the drop is refused.
+            rest = np.max(np.where(use2 & np.isfinite(e2), e2, -np.inf), axis=0)
+            accept = (held_out > robust_min_px) & (held_out > robust_ratio * rest)
+            acc = idx[accept]
+            X[acc], errors[:, acc], behind[acc], at_inf[acc] = (
+                X2[accept], e2[:, accept], b2[accept], i2[accept])
+            use = use.copy()
+            use[:, acc] = use2[:, accept]
+            dropped[acc] = True
+    n_views = use.sum(axis=0).astype(np.int64)
+    enough = n_views >= min_views
+    X[~enough] = np.nan
+    return Triangulation(X, errors, use, n_views, dropped, behind, at_inf)

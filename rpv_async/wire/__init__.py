@@ -1,0 +1,88 @@
+"""The rpv wire format: a versioned, sans-I/O codec with msgpack headers, and the HMAC handshake.
+
+Nothing here does I/O: :class:`Decoder` is a state machine you feed bytes to (``feed`` or the
+zero-copy ``get_buffer``/``buffer_updated`` pair), the ``encode_*`` functions return the bytes
+to send. See :mod:`rpv_async.wire._codec` for the byte layout.
+"""
+
+from __future__ import annotations
+
+from rpv_async.wire._codec import (
+    FLAG_INCOMPLETE,
+    FLAG_SHM,
+    MAGIC,
+    MAX_HEADER,
+    PREAMBLE,
+    VERSION,
+    AsyncMessage,
+    Challenge,
+    Control,
+    Credit,
+    Decoder,
+    Event,
+    FrameHeader,
+    FrameSpec,
+    Fss,
+    Hello,
+    Kind,
+    Proof,
+    Welcome,
+    describe,
+    encode_async,
+    encode_challenge,
+    encode_control,
+    encode_credit,
+    encode_frame_header,
+    encode_fss,
+    encode_hello,
+    encode_proof,
+    encode_welcome,
+)
+from rpv_async.wire._handshake import (
+    NONCE_BYTES,
+    SECRET_ENV,
+    client_mac,
+    load_secret,
+    new_nonce,
+    server_mac,
+    verify,
+)
+
+__all__ = [
+    "FLAG_INCOMPLETE",
+    "FLAG_SHM",
+    "MAGIC",
+    "MAX_HEADER",
+    "NONCE_BYTES",
+    "PREAMBLE",
+    "SECRET_ENV",
+    "VERSION",
+    "AsyncMessage",
+    "Challenge",
+    "Control",
+    "Credit",
+    "Decoder",
+    "Event",
+    "FrameHeader",
+    "FrameSpec",
+    "Fss",
+    "Hello",
+    "Kind",
+    "Proof",
+    "Welcome",
+    "client_mac",
+    "describe",
+    "encode_async",
+    "encode_challenge",
+    "encode_control",
+    "encode_credit",
+    "encode_frame_header",
+    "encode_fss",
+    "encode_hello",
+    "encode_proof",
+    "encode_welcome",
+    "load_secret",
+    "new_nonce",
+    "server_mac",
+    "verify",
+]

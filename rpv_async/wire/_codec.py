@@ -1,0 +1,575 @@
+"""The rpv wire format: a sans-I/O codec (no sockets, no asyncio, no clocks).
+
+Every message is a fixed 12-byte *preamble*, a msgpack *header*, and (FRAME only) a raw
+*payload*::
+
+    offset  size  field
+    0       2     magic  b"RV"
+    2       1     protocol version (``VERSION``)
+    3       1     message kind (``Kind``)
+    4       4     header length, little-endian u32 (<= the decoder's ``max_header``)
+    8       4     payload length, little-endian u32 (FRAME only; 0 for every other kind)
+
+Because the payload length is in the preamble and the frame's buffer index is in the header,
+a receiver knows where the payload goes *before* it reads any payload byte: the
+:class:`Decoder` asks its ``payload_target`` callback for the destination (a slot of a
+shared-memory receive pool) and then hands that memoryview out from :meth:`Decoder.get_buffer`
+so the transport reads the payload straight into it.
+
+Headers are msgpack arrays (positional, to keep them small and fast):
+
+=========  ==================================================================================
+HELLO      ``[cluster, pc, nonce, want]`` — client opens; ``want`` is a dict naming the
+           producer output it wants, its own input, the kind and the shape/dtype it expects
+CHALLENGE  ``[cluster, pc, nonce, mac]`` — server's nonce and its proof of the secret
+PROOF      ``[mac]`` — client's proof of the secret
+WELCOME    ``[info]`` — server accepts; ``info`` describes the output (shape, dtype, buffers,
+           mode ``"shm"`` or ``"copy"``); in ``shm`` mode the pool's memfd rides along
+FRAME      ``[frame, capture_ts, hops, flags, shape, dtype, index, sent_ts]``
+CREDIT     ``[index]`` — the consumer released producer buffer ``index``
+FSS        ``[t, due]`` — frame synchronisation signal ``t`` due at ``due`` (monotonic s)
+ASYNC      ``[name, value, ts]`` — async data; ``value`` is any msgpack value
+CONTROL    ``[kind, data]`` — ``kind`` e.g. "epoch", "done", "stats", "error"; ``data`` a dict
+=========  ==================================================================================
+
+Errors: malformed input raises :class:`~rpv_async.ProtocolError` with a message that says what
+was wrong (bad magic, unknown kind, oversized header, truncated message, undecodable header);
+a frame that disagrees with its edge raises :class:`~rpv_async.FrameMismatchError`. After an
+error the decoder is poisoned: the connection must be closed.
+"""
+
+from __future__ import annotations
+
+import enum
+import struct
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import msgpack
+
+from rpv_async._exceptions import FrameMismatchError, ProtocolError
+
+__all__ = [
+    "FLAG_INCOMPLETE",
+    "FLAG_SHM",
+    "MAGIC",
+    "MAX_HEADER",
+    "PREAMBLE",
+    "VERSION",
+    "AsyncMessage",
+    "Challenge",
+    "Control",
+    "Credit",
+    "Decoder",
+    "Event",
+    "FrameHeader",
+    "FrameSpec",
+    "Fss",
+    "Hello",
+    "Kind",
+    "Proof",
+    "Welcome",
+    "describe",
+    "encode_async",
+    "encode_challenge",
+    "encode_control",
+    "encode_credit",
+    "encode_frame_header",
+    "encode_fss",
+    "encode_hello",
+    "encode_proof",
+    "encode_welcome",
+]
+
+MAGIC = b"RV"
+VERSION = 1
+#: Largest header a decoder accepts unless told otherwise (async values ride in headers).
+MAX_HEADER = 1 << 20
+_PRE = struct.Struct("<2sBBII")
+PREAMBLE = _PRE.size  # 12 bytes
+_READ_WINDOW = 4096
+
+#: The frame is a partial / fallback result (incomplete-data mode); consumers may check.
+FLAG_INCOMPLETE = 0x1
+#: The frame is a shared-memory descriptor: no payload follows, the data is in buffer ``index``.
+FLAG_SHM = 0x2
+
+
+class Kind(enum.IntEnum):
+    """Message kinds; the numeric values are part of the protocol."""
+
+    HELLO = 1
+    CHALLENGE = 2
+    PROOF = 3
+    WELCOME = 4
+    FRAME = 5
+    CREDIT = 6
+    FSS = 7
+    ASYNC = 8
+    CONTROL = 9
+
+
+_KINDS = {k.value: k for k in Kind}
+
+
+@dataclass(frozen=True)
+class FrameSpec:
+    """What an edge declares about its frames: shape, dtype and therefore size in bytes."""
+
+    shape: tuple[int, ...]
+    dtype: str
+    nbytes: int
+
+    @classmethod
+    def of(cls, shape: Sequence[int], dtype: str) -> FrameSpec:
+        import numpy as np
+
+        dt = np.dtype(dtype)
+        shape_t = tuple(int(s) for s in shape)
+        n = dt.itemsize
+        for s in shape_t:
+            n *= s
+        # dtype.str ("|u1", "<f4") is the canonical, byte-order-explicit spelling on the wire.
+        return cls(shape_t, dt.str, n)
+
+    def __str__(self) -> str:
+        return describe(self.shape, self.dtype)
+
+
+def describe(shape: Sequence[int], dtype: str) -> str:
+    """``(240, 320, 2), "uint8"`` → ``"240x320x2 uint8"`` (the form errors use)."""
+    import numpy as np
+
+    try:
+        name = np.dtype(dtype).name
+    except TypeError:
+        name = str(dtype)
+    return f"{'x'.join(str(s) for s in shape) or 'scalar'} {name}"
+
+
+# --------------------------------------------------------------------------- events
+
+
+@dataclass(slots=True)
+class Hello:
+    cluster: str
+    pc: int
+    nonce: bytes
+    want: dict[str, Any]
+
+
+@dataclass(slots=True)
+class Challenge:
+    cluster: str
+    pc: int
+    nonce: bytes
+    mac: bytes
+
+
+@dataclass(slots=True)
+class Proof:
+    mac: bytes
+
+
+@dataclass(slots=True)
+class Welcome:
+    info: dict[str, Any]
+
+
+@dataclass(slots=True)
+class FrameHeader:
+    """A FRAME message. ``payload`` is the filled destination (None for an SHM descriptor)."""
+
+    frame: int
+    capture_ts: float
+    hops: list[tuple[int, float]]
+    flags: int
+    shape: tuple[int, ...]
+    dtype: str
+    index: int
+    sent_ts: float
+    payload_len: int
+    payload: memoryview | None = field(default=None, repr=False)
+
+
+@dataclass(slots=True)
+class Credit:
+    index: int
+
+
+@dataclass(slots=True)
+class Fss:
+    t: int
+    due: float
+
+
+@dataclass(slots=True)
+class AsyncMessage:
+    name: str
+    value: Any
+    ts: float
+
+
+@dataclass(slots=True)
+class Control:
+    kind: str
+    data: dict[str, Any]
+
+
+Event = Hello | Challenge | Proof | Welcome | FrameHeader | Credit | Fss | AsyncMessage | Control
+
+
+# --------------------------------------------------------------------------- encoding
+
+_packb = msgpack.packb
+
+
+def _message(kind: Kind, header: Any, payload_len: int = 0) -> bytes:
+    body = _packb(header)
+    return _PRE.pack(MAGIC, VERSION, kind, len(body), payload_len) + body
+
+
+def encode_hello(cluster: str, pc: int, nonce: bytes, want: dict[str, Any]) -> bytes:
+    return _message(Kind.HELLO, [cluster, pc, nonce, want])
+
+
+def encode_challenge(cluster: str, pc: int, nonce: bytes, mac: bytes) -> bytes:
+    return _message(Kind.CHALLENGE, [cluster, pc, nonce, mac])
+
+
+def encode_proof(mac: bytes) -> bytes:
+    return _message(Kind.PROOF, [mac])
+
+
+def encode_welcome(info: dict[str, Any]) -> bytes:
+    return _message(Kind.WELCOME, [info])
+
+
+def encode_frame_header(
+    frame: int,
+    capture_ts: float,
+    hops: Sequence[tuple[int, float]],
+    flags: int,
+    shape: Sequence[int],
+    dtype: str,
+    index: int,
+    sent_ts: float,
+    payload_len: int,
+) -> bytes:
+    """Preamble + header of a FRAME; the caller sends the payload (``payload_len`` bytes)
+    right after it, or nothing when ``flags & FLAG_SHM``."""
+    body = _packb([frame, capture_ts, hops, flags, shape, dtype, index, sent_ts])
+    return _PRE.pack(MAGIC, VERSION, Kind.FRAME, len(body), payload_len) + body
+
+
+def encode_credit(index: int) -> bytes:
+    return _message(Kind.CREDIT, [index])
+
+
+def encode_fss(t: int, due: float) -> bytes:
+    return _message(Kind.FSS, [t, due])
+
+
+def encode_async(name: str, value: Any, ts: float) -> bytes:
+    return _message(Kind.ASYNC, [name, value, ts])
+
+
+def encode_control(kind: str, data: dict[str, Any] | None = None) -> bytes:
+    return _message(Kind.CONTROL, [kind, data or {}])
+
+
+# --------------------------------------------------------------------------- decoding
+
+PayloadTarget = Callable[[FrameHeader], memoryview]
+
+
+def _bad(reason: str, edge: str | None) -> ProtocolError:
+    return ProtocolError(reason, edge=edge)
+
+
+class Decoder:
+    """Incremental decoder: feed it bytes, get :data:`Event` objects back.
+
+    Two ways to feed it:
+
+    * ``feed(data)`` copies ``data`` in and returns the events it completed (tests, simple use);
+    * zero-copy: ``buf = get_buffer()``, read up to ``len(buf)`` bytes into ``buf``, then
+      ``events = buffer_updated(n)``. While a FRAME payload is being received, ``get_buffer``
+      returns the *rest of the payload destination* (from ``payload_target``), so payload
+      bytes land in their final buffer; only bytes that arrived in the same read as the
+      header (at most the small internal buffer) are copied.
+
+    ``expect`` (a :class:`FrameSpec`) is the edge's declaration: a FRAME with another shape,
+    dtype or payload size raises :class:`FrameMismatchError`; ``buffers`` bounds the buffer
+    index. Without ``expect`` no FRAME is accepted (a connection before its handshake).
+    ``allowed`` restricts the kinds accepted (e.g. only the handshake kinds at first).
+    """
+
+    def __init__(
+        self,
+        *,
+        max_header: int = MAX_HEADER,
+        edge: str | None = None,
+        buffer_size: int = 1 << 16,
+    ) -> None:
+        self.max_header = max_header
+        self.edge = edge
+        self.expect: FrameSpec | None = None
+        self.buffers = 0
+        self.payload_target: PayloadTarget | None = None
+        self.allowed: frozenset[Kind] = frozenset(Kind)
+        self._buf = bytearray(max(buffer_size, PREAMBLE + 64))
+        self._view = memoryview(self._buf)
+        self._start = 0
+        self._end = 0
+        self._dst: memoryview | None = None
+        self._got = 0
+        self._pending: FrameHeader | None = None
+        self._need = 0  # bytes from _start the message being parsed needs
+        self._error: ProtocolError | None = None
+        #: Total bytes consumed (statistics).
+        self.bytes_in = 0
+
+    # -- feeding ------------------------------------------------------------------------
+
+    def get_buffer(self) -> memoryview:
+        """A writable, non-empty memoryview where the next received bytes must go."""
+        if self._error is not None:
+            raise self._error
+        if self._dst is not None:
+            return self._dst[self._got :]
+        if self._end == len(self._buf):
+            self._compact()
+        # Between payloads read at most a small window: a read that also grabs the start of
+        # the next payload costs a copy of those bytes, so keep that copy small.
+        stop = max(self._end + _READ_WINDOW, self._start + self._need)
+        return self._view[self._end : stop]
+
+    def buffer_updated(self, nbytes: int) -> list[Event]:
+        """``nbytes`` were written at the start of the last :meth:`get_buffer` view."""
+        if self._error is not None:
+            raise self._error
+        self.bytes_in += nbytes
+        try:
+            if self._dst is not None:
+                self._got += nbytes
+                if self._got < len(self._dst):
+                    return []
+                pending = self._pending
+                assert pending is not None
+                pending.payload = self._dst
+                self._dst = None
+                self._pending = None
+                if self._start == self._end:  # the usual case: the read ended with the frame
+                    self._start = self._end = 0
+                    return [pending]
+                events: list[Event] = [pending]
+                events.extend(self._parse())
+                return events
+            self._end += nbytes
+            return self._parse()
+        except ProtocolError as exc:
+            self._error = exc
+            raise
+
+    def feed(self, data: bytes | bytearray | memoryview) -> list[Event]:
+        """Copy ``data`` through the decoder; return every event it completed."""
+        src = memoryview(data).cast("B")
+        events: list[Event] = []
+        while len(src):
+            buf = self.get_buffer()
+            n = min(len(buf), len(src))
+            buf[:n] = src[:n]
+            src = src[n:]
+            events.extend(self.buffer_updated(n))
+        return events
+
+    def eof(self) -> None:
+        """The stream ended; raise :class:`ProtocolError` if it ended inside a message."""
+        if self._error is not None:
+            return
+        if self._dst is not None:
+            raise _bad(
+                f"connection closed mid-message: truncated FRAME payload "
+                f"({self._got} of {len(self._dst)} bytes)",
+                self.edge,
+            )
+        left = self._end - self._start
+        if left:
+            raise _bad(f"connection closed mid-message: {left} bytes of an incomplete "
+                       f"message", self.edge)
+
+    @property
+    def idle(self) -> bool:
+        """True between messages (nothing partial buffered)."""
+        return self._dst is None and self._end == self._start
+
+    # -- internals ----------------------------------------------------------------------
+
+    def _compact(self) -> None:
+        n = self._end - self._start
+        if self._start == 0:
+            # Full without a complete header: _parse grows for big headers, so this is a
+            # safety net only (growth stays bounded by max_header).
+            self._grow(2 * len(self._buf))
+            return
+        self._view[:n] = self._view[self._start : self._end]
+        self._start = 0
+        self._end = n
+
+    def _parse(self) -> list[Event]:
+        events: list[Event] = []
+        buf = self._buf
+        while True:
+            start = self._start
+            avail = self._end - start
+            if avail < PREAMBLE:
+                break
+            magic, version, kind_no, hlen, plen = _PRE.unpack_from(buf, start)
+            if magic != MAGIC:
+                raise _bad(f"bad magic {bytes(buf[start:start + 2])!r} (expected {MAGIC!r}): "
+                           "garbage or not an rpv peer", self.edge)
+            if version != VERSION:
+                raise _bad(f"unsupported protocol version {version} (this side speaks "
+                           f"{VERSION})", self.edge)
+            kind = _KINDS.get(kind_no)
+            if kind is None:
+                raise _bad(f"unknown message kind {kind_no}", self.edge)
+            if kind not in self.allowed:
+                raise _bad(f"unexpected {kind.name} message at this point of the connection",
+                           self.edge)
+            if hlen > self.max_header:
+                raise _bad(f"oversized {kind.name} header: {hlen} bytes (limit "
+                           f"{self.max_header})", self.edge)
+            if plen:
+                self._check_payload_len(kind, plen)
+            if avail < PREAMBLE + hlen:
+                self._need = PREAMBLE + hlen
+                if PREAMBLE + hlen > len(buf):
+                    self._grow(PREAMBLE + hlen)
+                    buf = self._buf
+                break
+            self._need = 0
+            hstart = start + PREAMBLE
+            try:
+                # FRAME headers decode to tuples (cheaper; shape compares as a tuple).
+                header = msgpack.unpackb(self._view[hstart : hstart + hlen],
+                                         use_list=kind is not Kind.FRAME)
+            except Exception as exc:  # msgpack raises several unrelated types
+                raise _bad(f"undecodable {kind.name} header ({type(exc).__name__}: {exc})",
+                           self.edge) from exc
+            self._start = hstart + hlen
+            event = self._event(kind, header, plen)
+            if isinstance(event, FrameHeader) and plen:
+                dst = self._target(event)
+                take = min(plen, self._end - self._start)
+                if take:
+                    dst[:take] = self._view[self._start : self._start + take]
+                    self._start += take
+                if take < plen:
+                    self._dst, self._got, self._pending = dst, take, event
+                    break
+                event.payload = dst
+            events.append(event)
+        if self._start == self._end:
+            self._start = self._end = 0
+        return events
+
+    def _grow(self, size: int) -> None:
+        n = self._end - self._start
+        new = bytearray(max(size, 2 * len(self._buf)))
+        new[:n] = self._view[self._start : self._end]
+        self._buf = new
+        self._view = memoryview(new)
+        self._start, self._end = 0, n
+
+    def _check_payload_len(self, kind: Kind, plen: int) -> None:
+        if kind is not Kind.FRAME:
+            raise _bad(f"{kind.name} message with a {plen}-byte payload (only FRAME has one)",
+                       self.edge)
+        spec = self.expect
+        if spec is None:
+            raise _bad("FRAME before the handshake completed", self.edge)
+        if plen != spec.nbytes:
+            if plen > spec.nbytes:
+                raise FrameMismatchError(edge=self.edge, expected=f"{spec} ({spec.nbytes} bytes)",
+                                         actual=f"oversized payload of {plen} bytes")
+            raise FrameMismatchError(edge=self.edge, expected=f"{spec} ({spec.nbytes} bytes)",
+                                     actual=f"payload of {plen} bytes")
+
+    def _target(self, event: FrameHeader) -> memoryview:
+        if self.payload_target is None:
+            return memoryview(bytearray(event.payload_len))
+        dst = self.payload_target(event)
+        if len(dst) != event.payload_len:
+            raise _bad(f"payload destination has {len(dst)} bytes, frame has "
+                       f"{event.payload_len}", self.edge)
+        return dst
+
+    def _event(self, kind: Kind, h: Any, plen: int) -> Event:
+        try:
+            if kind is Kind.FRAME:
+                return self._frame(h, plen)
+            if kind is Kind.CREDIT:
+                (index,) = h
+                if not isinstance(index, int) or not 0 <= index < max(self.buffers, 1):
+                    raise _bad(f"CREDIT for buffer {index!r} (the edge has {self.buffers})",
+                               self.edge)
+                return Credit(index)
+            if kind is Kind.FSS:
+                t, due = h
+                return Fss(int(t), float(due))
+            if kind is Kind.ASYNC:
+                name, value, ts = h
+                return AsyncMessage(str(name), value, float(ts))
+            if kind is Kind.CONTROL:
+                ckind, data = h
+                if not isinstance(ckind, str) or not isinstance(data, dict):
+                    raise TypeError("CONTROL wants [str, dict]")
+                return Control(ckind, data)
+            if kind is Kind.HELLO:
+                cluster, pc, nonce, want = h
+                if not isinstance(want, dict):
+                    raise TypeError("want must be a dict")
+                return Hello(str(cluster), int(pc), bytes(nonce), want)
+            if kind is Kind.CHALLENGE:
+                cluster, pc, nonce, mac = h
+                return Challenge(str(cluster), int(pc), bytes(nonce), bytes(mac))
+            if kind is Kind.PROOF:
+                (mac,) = h
+                return Proof(bytes(mac))
+            (info,) = h  # WELCOME
+            if not isinstance(info, dict):
+                raise TypeError("WELCOME info must be a dict")
+            return Welcome(info)
+        except ProtocolError:
+            raise
+        except (TypeError, ValueError) as exc:
+            raise _bad(f"malformed {kind.name} header {h!r:.80}: {exc}", self.edge) from exc
+
+    def _frame(self, h: Any, plen: int) -> FrameHeader:
+        # The hot path: one call per frame, so checks are direct and conversions minimal.
+        frame, capture_ts, hops, flags, shape, dtype, index, sent_ts = h
+        spec = self.expect
+        if spec is None:
+            raise _bad("FRAME before the handshake completed", self.edge)
+        if shape != spec.shape or dtype != spec.dtype:
+            raise FrameMismatchError(edge=self.edge, expected=str(spec),
+                                     actual=describe(tuple(shape), str(dtype)))
+        if type(frame) is not int or type(flags) is not int or type(index) is not int:
+            raise TypeError("frame, flags and index must be integers")
+        for hop in hops:
+            if len(hop) != 2:
+                raise TypeError(f"a hop is (pc, timestamp), got {hop!r}")
+        if not 0 <= index < self.buffers:
+            raise _bad(f"FRAME {frame} names buffer {index} (the edge has "
+                       f"{self.buffers})", self.edge)
+        if flags & FLAG_SHM:
+            if plen:
+                raise _bad("shared-memory FRAME descriptor with a payload", self.edge)
+        elif plen != spec.nbytes:
+            raise FrameMismatchError(edge=self.edge, expected=f"{spec} ({spec.nbytes} bytes)",
+                                     actual=f"payload of {plen} bytes")
+        return FrameHeader(frame, float(capture_ts), list(hops), flags, shape, dtype, index,
+                           float(sent_ts), plen)

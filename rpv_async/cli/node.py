@@ -1,0 +1,144 @@
+"""``rpv-node``: run one node (PC) of a connection file.
+
+::
+
+    rpv-node --pc N FILE [--frames N] [--mode MODE] [--trace PATH] [--status]
+             [--run-dir DIR] [--secret-file PATH] [--realtime] [-v]
+
+The node reads FILE, finds PC N, runs the task registered under its keyword, and returns when
+the whole cluster has finished (or failed). The cluster secret comes from ``--secret-file``,
+``cluster.secret_file`` or ``$RPV_SECRET``; same-host Unix sockets go to ``--run-dir``,
+``cluster.run_dir`` or ``$RPV_RUN_DIR`` (else TCP on 127.0.0.1).
+
+``--status`` prints machine-readable lines on stdout for ``rpv-sim``:
+``RPV-STATUS {json}`` about twice a second and ``RPV-RESULT {json}`` at the end.
+Exit status: 0 ok, 2 bad connection file (message, no traceback), 1 runtime failure,
+130 interrupted (SIGINT/SIGTERM).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import logging
+import os
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import IO, Any
+
+from rpv_async._exceptions import ConfigError, HandshakeError, NodeFailed
+from rpv_async.config import load_connection
+from rpv_async.node._invoke import resolve_run_dir, resolve_secret, run_loop
+from rpv_async.node._service import Node, NodeResult
+from rpv_async.node._verdict import Verdict
+
+__all__ = ["main"]
+
+EXIT_OK, EXIT_FAILED, EXIT_CONFIG, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="rpv-node", description="Run one node of an RPV cluster.")
+    p.add_argument("file", help="connection file (YAML or the paper's table)")
+    p.add_argument("--pc", type=int, required=True, help="PC number of this node")
+    p.add_argument("--frames", type=int, default=None, help="override cluster.frames")
+    p.add_argument("--frame-rate", type=float, default=None, help="override cluster.frame_rate")
+    p.add_argument("--mode", default=None,
+                   choices=["data_missing", "incomplete_data", "complete_queuing"],
+                   help="override this node's error mode")
+    p.add_argument("--trace", default=None, metavar="PATH",
+                   help="write every verdict of this node as JSON lines")
+    p.add_argument("--status", action="store_true",
+                   help="print RPV-STATUS / RPV-RESULT JSON lines on stdout (for rpv-sim)")
+    p.add_argument("--run-dir", default=None, help="directory for Unix sockets")
+    p.add_argument("--secret-file", default=None, help="file holding the cluster secret")
+    p.add_argument("--realtime", action="store_true",
+                   help="run under SCHED_FIFO (needs CAP_SYS_NICE; a task that spins can "
+                        "then starve the machine, up to the kernel's RT throttling)")
+    p.add_argument("-v", "--verbose", action="count", default=0, help="more logging")
+    return p
+
+
+def _emit(stream: IO[str], tag: str, data: dict[str, Any]) -> None:
+    stream.write(f"{tag} {json.dumps(data, default=str)}\n")
+    stream.flush()
+
+
+async def _run(node: Node) -> NodeResult:
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, node.stop)
+    return await node.run()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    if args.realtime:
+        # Before any thread starts: the worker and clock threads inherit the policy.
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        except (OSError, AttributeError) as exc:
+            print(f"rpv-node: --realtime: cannot use SCHED_FIFO ({exc}); running normally",
+                  file=sys.stderr)
+    logging.basicConfig(
+        level=logging.WARNING - 10 * min(args.verbose, 2),
+        format=f"%(asctime)s pc={args.pc} %(levelname)s %(name)s: %(message)s")
+    try:
+        conn = load_connection(args.file, frames=args.frames, frame_rate=args.frame_rate)
+        conn.node(args.pc)
+    except ConfigError as exc:
+        print(f"rpv-node: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    try:
+        secret = resolve_secret(conn, Path(args.secret_file).read_bytes().strip()
+                                if args.secret_file else None)
+    except (HandshakeError, OSError) as exc:
+        print(f"rpv-node: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    trace: IO[str] | None = open(args.trace, "w") if args.trace else None  # noqa: SIM115
+
+    def on_verdict(v: Verdict) -> None:
+        if trace is not None:
+            trace.write(json.dumps(v.to_json()) + "\n")
+
+    def on_progress(snap: dict[str, Any]) -> None:
+        if args.status:
+            _emit(sys.stdout, "RPV-STATUS", snap)
+
+    try:
+        node = Node(conn, args.pc, secret=secret, run_dir=resolve_run_dir(conn, args.run_dir),
+                    mode=None if args.mode is None else args.mode,  # type: ignore[arg-type]
+                    on_verdict=on_verdict, on_progress=on_progress)
+    except (ConfigError, LookupError) as exc:
+        print(f"rpv-node: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    # The GIL switch interval bounds how long the event loop waits for a CPU-bound user
+    # thread (and vice versa). Python's 5 ms suits 30 fps; at 1000 fps try RPV_SWITCH_S=0.0005
+    # (on this shared machine neither setting measured better: see scripts/bench_cluster.py).
+    sys.setswitchinterval(float(os.environ.get("RPV_SWITCH_S", "0.005")))
+    started = time.monotonic()
+    try:
+        result = run_loop(_run(node))
+    except NodeFailed as exc:
+        if args.status:
+            _emit(sys.stdout, "RPV-RESULT", {"pc": args.pc, "ok": False, "reason": exc.reason,
+                                             "summary": node.summary()})
+        print(f"rpv-node: {exc}", file=sys.stderr)
+        return EXIT_INTERRUPTED if exc.reason == "interrupted" else EXIT_FAILED
+    finally:
+        if trace is not None:
+            trace.close()
+    if args.status:
+        _emit(sys.stdout, "RPV-RESULT", {"pc": result.pc, "ok": True,
+                                         "summary": result.summary,
+                                         "cluster": result.cluster,
+                                         "wall_s": round(time.monotonic() - started, 3)})
+    return EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())

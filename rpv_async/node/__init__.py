@@ -1,0 +1,42 @@
+"""The node service (DRM, DPM, DSM, FSM), the task API (``invoke``) and the task registry.
+
+See :mod:`rpv_async.node._service` for the node's life cycle, :mod:`rpv_async.node._modes`
+for the sync checks and error modes, and :mod:`rpv_async.node._task` for what ``user`` gets.
+"""
+
+from __future__ import annotations
+
+from rpv_async.node._invoke import invoke, run_node
+from rpv_async.node._service import Node, NodeResult
+from rpv_async.node._task import (
+    AsyncInputs,
+    AsyncValue,
+    FrameWindow,
+    Inputs,
+    Outputs,
+    TaskDef,
+    register,
+    registered_tasks,
+    resolve_task,
+    task,
+)
+from rpv_async.node._verdict import NodeCounters, Verdict
+
+__all__ = [
+    "AsyncInputs",
+    "AsyncValue",
+    "FrameWindow",
+    "Inputs",
+    "Node",
+    "NodeCounters",
+    "NodeResult",
+    "Outputs",
+    "TaskDef",
+    "Verdict",
+    "invoke",
+    "register",
+    "registered_tasks",
+    "resolve_task",
+    "run_node",
+    "task",
+]

@@ -1,0 +1,273 @@
+"""The node's links on the shared-memory channels of :mod:`rpv_async.channel` (the default).
+
+Same interface as :class:`rpv_async.node._links.Links` (which moves frames by copying over
+the socket and stays as a fallback, ``RPV_LINKS=socket``), built on one
+:class:`~rpv_async.channel.Endpoint` per node:
+
+* every sync output is an :class:`~rpv_async.channel.OutputChannel` whose memfd-backed
+  slots ARE the arrays ``user`` writes; on one host a consumer reads the producer's slot in
+  place (a read-only view) and its ``release()`` returns the credit — zero copies; across
+  hosts (TCP) the payload lands in the consumer's own pool;
+* every (producer output → consumer input) edge is a frame link opened by the consumer; the
+  DRM is one coroutine per edge filing frames for the DPM (with the config's ``delay``
+  fault injection);
+* FSS, async data and start-up/completion messages ride control links, one per pair of PCs
+  that talk (the higher PC dials the lower).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import os
+import time
+from collections.abc import Callable
+from typing import Any
+
+from rpv_async import wire
+from rpv_async._exceptions import HandshakeError, TransportError
+from rpv_async.channel import Endpoint, InputChannel, Link, LinkHandler, OutputChannel
+from rpv_async.config import Connection, ConsumerPlan, DelaySpec, OutputRef, Plan
+from rpv_async.node._links import CONNECT_TIMEOUT, FrameMeta, ReceivedFrame, WriteSlot
+
+__all__ = ["ChannelLinks"]
+
+log = logging.getLogger(__name__)
+
+MessageHandler = Callable[[int, "wire.Fss | wire.AsyncMessage | wire.Control"], None]
+
+
+class _Port:
+    """One sync output: the channel plus the node's routing (round robin, hops)."""
+
+    def __init__(self, ep: Endpoint, pc: int, channel: OutputChannel,
+                 consumers: tuple[ConsumerPlan, ...]) -> None:
+        self.ep = ep
+        self.pc = pc
+        self.channel = channel
+        self.consumers = consumers
+        self.sent = 0
+
+    def try_acquire(self) -> WriteSlot | None:
+        return self.channel.try_acquire()  # type: ignore[return-value]
+
+    async def acquire(self) -> WriteSlot:
+        return await self.channel.acquire()  # type: ignore[return-value]
+
+    def give_back(self, slot: WriteSlot) -> None:
+        self.channel.discard(slot)  # type: ignore[arg-type]
+
+    def publish(self, slot: WriteSlot, meta: FrameMeta) -> int:
+        hops = [*meta.hops, (self.pc, time.monotonic())]
+        wanted = {(c.pc, c.input) for c in self.consumers if c.gets(meta.frame)}
+        to = [lk for lk in self.channel.subscribers
+              if (lk.peer_pc, lk.input_name) in wanted]
+        self.sent += 1
+        return self.channel.publish(slot, FrameMeta(meta.frame, meta.capture_ts, hops,  # type: ignore[arg-type]
+                                                    meta.flags), to=to)
+
+    def warm(self) -> None:
+        """Touch every slot's pages (page faults now, not on frame 0)."""
+        for arr in self.channel.pool.arrays:
+            arr.fill(0)
+
+    def statistics(self) -> dict[str, Any]:
+        return self.channel.statistics()
+
+
+class _Handler(LinkHandler):
+    def __init__(self, links: ChannelLinks) -> None:
+        self.links = links
+
+    def on_link(self, link: Link) -> None:
+        if link.kind == "control" and link.role == "server" and link.peer_pc is not None:
+            self.links.control[link.peer_pc] = link
+
+    def on_fss(self, link: Link, t: int, due: float) -> None:
+        if link.peer_pc is not None:
+            self.links.on_message(link.peer_pc, wire.Fss(t, due))
+
+    def on_control(self, link: Link, kind: str, data: dict[str, Any]) -> None:
+        if link.peer_pc is not None:
+            self.links.on_message(link.peer_pc, wire.Control(kind, data))
+
+    def on_async(self, link: Link, name: str, value: Any, ts: float) -> None:
+        if link.peer_pc is not None:
+            self.links.on_message(link.peer_pc, wire.AsyncMessage(name, value, ts))
+
+    def on_closed(self, link: Link, exc: BaseException | None) -> None:
+        pc = link.peer_pc if link.peer_pc is not None else -1
+        why = f"link {link.name} lost" + (f": {exc}" if exc is not None else "")
+        self.links.on_lost(pc, why)
+
+
+class _Edge:
+    """The consumer end of one frame edge (for the DRM)."""
+
+    def __init__(self, input_name: str, source: OutputRef, delay: DelaySpec | None) -> None:
+        self.input_name = input_name
+        self.source = source
+        self.delay = delay
+        self.link: Link | None = None
+        self.received = 0
+
+    @property
+    def name(self) -> str:
+        return f"{self.source}->{self.input_name}"
+
+
+class ChannelLinks:
+    """All links of one node over :mod:`rpv_async.channel` (see the module docstring)."""
+
+    def __init__(self, conn: Connection, plan: Plan, pc: int, secret: bytes, run_dir: str | None,
+                 *, on_message: MessageHandler, on_frame: Callable[[str, ReceivedFrame], None],
+                 on_lost: Callable[[int, str], None]) -> None:
+        self.conn = conn
+        self.plan = plan
+        self.pc = pc
+        self.run_dir = run_dir
+        self.on_message = on_message
+        self.on_frame = on_frame
+        self.on_lost = on_lost
+        self.node = conn.node(pc)
+        me = plan.node(pc)
+        self.ep = Endpoint(cluster=conn.cluster.name, pc=pc, secret=secret,
+                           handler=_Handler(self))
+        self.outputs: dict[str, _Port] = {}
+        for name, spec in self.node.sync_outputs.items():
+            channel = self.ep.add_output(name, spec.shape, spec.dtype, spec.buffers)
+            self.outputs[name] = _Port(self.ep, pc, channel, me.outputs[name].consumers)
+        self.edges: list[_Edge] = []
+        for iname, ispec in self.node.inputs.items():
+            for ref in ispec.sources:
+                delay = ispec.delay if ispec.delay is not None and (
+                    ispec.delay.source is None or ispec.delay.source == ref) else None
+                self.edges.append(_Edge(iname, ref, delay))
+        me_peers = {conn.cluster.sync} | set(me.fss_from) | set(me.fss_to)
+        me_peers |= set(me.async_predecessors) | set(me.async_successors)
+        me_peers |= set(me.predecessors) | set(me.successors)
+        if me.is_sync:
+            me_peers |= set(conn.nodes)
+        me_peers.discard(pc)
+        self.peers = me_peers
+        self.control: dict[int, Link] = {}
+        self._sock_path: str | None = None
+        self.started = False
+
+    @property
+    def refused_count(self) -> int:
+        """Connections refused so far (wrong secret, cluster, version, garbage)."""
+        return self.ep.refused
+
+    def _related(self) -> set[int]:
+        return self.peers | {c.pc for p in self.outputs.values() for c in p.consumers} | {
+            e.source.pc for e in self.edges}
+
+    def _local(self, pc: int) -> bool:
+        return self.run_dir is not None and self.conn.node(pc).host == self.node.host
+
+    async def start(self) -> None:
+        """Listen, connect to every peer (retrying until it listens), and wait until every
+        expected peer has connected to us."""
+        if self.run_dir is not None:
+            self._sock_path = os.path.join(self.run_dir, f"{self.pc}.sock")
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(self._sock_path)
+            await self.ep.listen_unix(self._sock_path)
+        if any(not self._local(p) for p in self._related()):
+            await self.ep.listen_tcp(self.node.host or "127.0.0.1", self.conn.tcp_port(self.pc))
+        dials = [self._dial(p, {}) for p in sorted(self.peers) if p < self.pc]
+        for edge in self.edges:
+            spec = self.conn.output(edge.source)
+            dials.append(self._dial(edge.source.pc, {
+                "output": edge.source.output, "input": edge.input_name,
+                "shape": spec.shape, "dtype": spec.dtype}, edge))
+        await asyncio.gather(*dials)
+        expected_control = sum(1 for p in self.peers if p > self.pc)
+        try:
+            async with asyncio.timeout(CONNECT_TIMEOUT):
+                for port in self.outputs.values():
+                    await port.channel.wait_subscribers(len(port.consumers))
+                await self.ep.wait_links(expected_control, kind="control", role="server")
+        except TimeoutError:
+            raise TransportError(
+                f"not every peer connected within {CONNECT_TIMEOUT:.0f} s (is every node of "
+                f"the cluster running?)") from None
+        self.started = True
+
+    async def _dial(self, pc: int, want: dict[str, Any], edge: _Edge | None = None) -> None:
+        deadline = time.monotonic() + CONNECT_TIMEOUT
+        while True:
+            try:
+                if self._local(pc):
+                    assert self.run_dir is not None
+                    link = await self.ep.connect_unix(os.path.join(self.run_dir, f"{pc}.sock"),
+                                                      **want)
+                else:
+                    link = await self.ep.connect_tcp(self.conn.node(pc).host or "127.0.0.1",
+                                                     self.conn.tcp_port(pc), **want)
+                break
+            except HandshakeError:
+                raise
+            except (OSError, TransportError) as exc:
+                if time.monotonic() > deadline:
+                    raise TransportError(f"cannot connect to PC {pc}: {exc}", peer=pc) from exc
+                await asyncio.sleep(0.02)
+        if edge is not None:
+            edge.link = link
+        else:
+            self.control[pc] = link
+
+    async def run_drm(self) -> None:
+        """The DRM: one receiver per frame edge, filing complete frames for the DPM."""
+        async with asyncio.TaskGroup() as tg:
+            for edge in self.edges:
+                tg.create_task(self._receive(edge), name=f"DRM-{edge.name}")
+
+    async def _receive(self, edge: _Edge) -> None:
+        assert edge.link is not None and edge.link.input is not None
+        channel: InputChannel = edge.link.input
+        loop = asyncio.get_running_loop()
+        async for frame in channel:
+            edge.received += 1
+            meta = FrameMeta(frame.meta.frame, frame.meta.capture_ts, list(frame.meta.hops),
+                             frame.meta.flags)
+            ours = ReceivedFrame(meta, frame.array, edge.source, time.monotonic(), frame.release)
+            if edge.delay is not None and meta.frame in edge.delay.frames:
+                # Fault injection: this edge delivers the chosen frames late.
+                def late(f: ReceivedFrame = ours, name: str = edge.input_name) -> None:
+                    f.arrival = time.monotonic()
+                    self.on_frame(name, f)
+
+                loop.call_later(edge.delay.ms / 1000.0, late)
+                continue
+            self.on_frame(edge.input_name, ours)
+
+    def send_fss(self, pc: int, t: int, due: float) -> None:
+        link = self.control.get(pc)
+        if link is not None:
+            link.send_fss(t, due)
+
+    def send_control(self, pc: int, kind: str, data: dict[str, Any] | None = None) -> None:
+        link = self.control.get(pc)
+        if link is not None:
+            link.send_control(kind, data or {})
+
+    def send_async(self, pc: int, name: str, value: Any, ts: float) -> None:
+        link = self.control.get(pc)
+        if link is not None:
+            link.send_async(name, value, ts)
+
+    async def close(self) -> None:
+        await self.ep.aclose(close_timeout=1.0)
+        if self._sock_path is not None:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(self._sock_path)
+
+    def statistics(self) -> dict[str, Any]:
+        return {"outputs": {n: p.statistics() for n, p in self.outputs.items()},
+                "inputs": {e.name: {"received": e.received,
+                                    "mode": e.link.mode if e.link else None}
+                           for e in self.edges},
+                "refused": self.refused_count}

@@ -1,0 +1,263 @@
+"""The task API (the paper's ``RPV_Invoke`` arguments) and the keyword registry.
+
+A task is three functions (paper Fig. 5): ``pre(args) -> state`` once before the loop,
+``user(inputs, outputs, async_inputs, state)`` once per frame signal, and ``post(state)``
+once after the last frame. ``user`` is written like still-image code:
+
+* ``inputs`` (:class:`Inputs`): mapping input name → read-only array of the due frame, already
+  received and matched by frame number; with ``frames: k`` on the input, a
+  :class:`FrameWindow` of the k most recent due frames (newest first) with their numbers.
+* ``outputs`` (:class:`Outputs`): mapping output name → writable array that IS the send
+  buffer; everything written is sent when ``user`` returns. ``outputs.send_async(name, v)``
+  sends async data at any moment (never blocks); ``outputs.cancelled`` turns true when the
+  node gave up on this frame (``incomplete_data`` deadline) — poll it to stop early.
+* ``async_inputs`` (:class:`AsyncInputs`): mapping async input name → the latest
+  :class:`AsyncValue` (``None`` before the first), or with ``num: k`` a tuple of the k latest.
+
+Keywords: ``@task("my.keyword")`` registers a user function (with optional ``pre``/``post``);
+a keyword of the form ``package.module:name`` is imported on demand; ``rpv.*`` keywords are
+the built-in tasks of :mod:`rpv_async.tasks`.
+"""
+
+from __future__ import annotations
+
+import importlib
+import threading
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "AsyncInputs",
+    "AsyncValue",
+    "FrameWindow",
+    "Inputs",
+    "Outputs",
+    "TaskDef",
+    "registered_tasks",
+    "resolve_task",
+    "task",
+]
+
+UserFunc = Callable[["Inputs", "Outputs", "AsyncInputs", Any], None]
+PreFunc = Callable[[dict[str, Any]], Any]
+PostFunc = Callable[[Any], "dict[str, Any] | None"]
+
+
+@dataclass(frozen=True)
+class TaskDef:
+    """A registered task: the three functions of ``RPV_Invoke``.
+
+    ``pre(args)`` gets the node's ``args`` from the connection file (plus ``"_pc"``,
+    ``"_frames"`` and ``"_frame_rate"``) and returns the state passed to ``user`` and
+    ``post``; without ``pre`` the state is the args dict itself. ``post(state)`` may return a
+    JSON-able dict that is reported in the node's summary (``rpv.sink`` reports its checks).
+    ``user=None`` makes a task that only takes part in synchronisation (``rpv.sync``).
+    """
+
+    keyword: str
+    user: UserFunc | None
+    pre: PreFunc | None = None
+    post: PostFunc | None = None
+    doc: str = ""
+
+
+_REGISTRY: dict[str, TaskDef] = {}
+_LOCK = threading.Lock()
+
+
+def task(
+    keyword: str, *, pre: PreFunc | None = None, post: PostFunc | None = None
+) -> Callable[[UserFunc], UserFunc]:
+    """Register the decorated function as the ``user`` function of ``keyword``.
+
+    Raises ``ValueError`` if another function is already registered under ``keyword``
+    (re-registering the same function, e.g. on module reload, is allowed).
+    """
+
+    def decorate(user: UserFunc) -> UserFunc:
+        register(TaskDef(keyword, user, pre, post, doc=(user.__doc__ or "").strip()))
+        return user
+
+    return decorate
+
+
+def register(definition: TaskDef) -> None:
+    """Add a :class:`TaskDef` to the registry (see :func:`task`)."""
+    with _LOCK:
+        old = _REGISTRY.get(definition.keyword)
+        if old is not None and old.user is not definition.user and (
+            getattr(old.user, "__qualname__", None) != getattr(definition.user, "__qualname__", 0)
+        ):
+            raise ValueError(f"task keyword {definition.keyword!r} is already registered")
+        _REGISTRY[definition.keyword] = definition
+
+
+def registered_tasks() -> dict[str, TaskDef]:
+    """A snapshot of the registry (keyword → definition), built-ins included."""
+    importlib.import_module("rpv_async.tasks")
+    with _LOCK:
+        return dict(_REGISTRY)
+
+
+def resolve_task(keyword: str) -> TaskDef:
+    """The task for a connection-file keyword.
+
+    ``rpv.*`` loads the built-ins; ``module:attr`` imports ``module`` and takes ``attr``,
+    which may be a :class:`TaskDef`, a function registered with :func:`task`, or a plain user
+    function. Raises ``LookupError`` naming the keyword when nothing matches.
+    """
+    if keyword.startswith("rpv."):
+        # Built-ins live one layer up (rpv_async.tasks registers through this module).
+        importlib.import_module("rpv_async.tasks")
+    with _LOCK:
+        found = _REGISTRY.get(keyword)
+    if found is not None:
+        return found
+    if ":" in keyword:
+        module_name, _, attr = keyword.partition(":")
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as exc:
+            raise LookupError(f"task {keyword!r}: cannot import {module_name!r}: {exc}") from exc
+        obj = getattr(module, attr, None)
+        if obj is None:
+            raise LookupError(f"task {keyword!r}: module {module_name!r} has no {attr!r}")
+        if isinstance(obj, TaskDef):
+            return obj
+        with _LOCK:
+            for definition in _REGISTRY.values():
+                if definition.user is obj:
+                    return definition
+        if callable(obj):
+            return TaskDef(keyword, obj)
+        raise LookupError(f"task {keyword!r}: {attr!r} is not a task or a function")
+    known = ", ".join(sorted(_REGISTRY)) or "none"
+    raise LookupError(f"no task registered under keyword {keyword!r} (known: {known})")
+
+
+class FrameWindow(tuple):  # type: ignore[type-arg]
+    """The k most recent due frames of one input, newest first (the paper's ``i_num``).
+
+    Each item is an array; ``frames`` gives their frame numbers (same order). Frames that
+    never arrived are absent, so ``len(window)`` may be < k near the start or after drops.
+    """
+
+    frames: tuple[int, ...]
+
+    def __new__(cls, arrays: list[NDArray[Any]], frames: list[int]) -> FrameWindow:
+        self = super().__new__(cls, arrays)
+        self.frames = tuple(frames)
+        return self
+
+
+@dataclass(frozen=True)
+class AsyncValue:
+    """One async datum: the value, its sender's timestamp (seconds, CLOCK_MONOTONIC) and PC."""
+
+    value: Any
+    timestamp: float
+    source: int
+
+
+class Inputs(Mapping[str, Any]):
+    """Sync inputs of one frame: name → read-only array (or :class:`FrameWindow`).
+
+    Attributes: ``frame`` (the due frame number), ``meta`` (name → the due frame's
+    ``FrameMeta``), ``incomplete`` (True when any due input was marked INCOMPLETE upstream).
+    """
+
+    def __init__(self, frame: int, arrays: dict[str, Any], meta: dict[str, Any],
+                 incomplete: bool) -> None:
+        self.frame = frame
+        self._arrays = arrays
+        self.meta = meta
+        self.incomplete = incomplete
+
+    def __getitem__(self, name: str) -> Any:
+        return self._arrays[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._arrays)
+
+    def __len__(self) -> int:
+        return len(self._arrays)
+
+
+class Outputs(Mapping[str, NDArray[Any]]):
+    """Writable send buffers of one frame: name → array (shape/dtype from the connection file).
+
+    The arrays are the buffers the DSM sends: no copy. ``cancelled`` becomes True when the
+    node stopped waiting for this frame (its result will be discarded); ``send_async`` queues
+    an async datum to every consumer of an async output and returns at once.
+    """
+
+    def __init__(self, frame: int, arrays: dict[str, NDArray[Any]],
+                 send_async: Callable[[str, Any], None], cancel_event: threading.Event) -> None:
+        self.frame = frame
+        self._arrays = arrays
+        self._send_async = send_async
+        self._cancel = cancel_event
+        self.skipped = False
+
+    def __getitem__(self, name: str) -> NDArray[Any]:
+        return self._arrays[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._arrays)
+
+    def __len__(self) -> int:
+        return len(self._arrays)
+
+    @property
+    def cancelled(self) -> bool:
+        """True once the node has given up on this frame (poll it in long loops)."""
+        return self._cancel.is_set()
+
+    def send_async(self, name: str, value: Any) -> None:
+        """Send ``value`` (an array or a msgpack-able object) on async output ``name``."""
+        self._send_async(name, value)
+
+    def skip(self) -> None:
+        """Do not send this frame's outputs (counted as ``dropped:skipped_by_task``)."""
+        self.skipped = True
+
+
+class AsyncInputs(Mapping[str, Any]):
+    """Latest async values: name → :class:`AsyncValue` | None, or a tuple of the k latest."""
+
+    def __init__(self, values: dict[str, Any]) -> None:
+        self._values = values
+
+    def __getitem__(self, name: str) -> Any:
+        return self._values[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._values)
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+
+@dataclass
+class TaskState:
+    """What the node keeps for a running task (internal)."""
+
+    definition: TaskDef
+    state: Any = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def readonly(array: NDArray[Any]) -> NDArray[Any]:
+    """A read-only view of ``array`` (inputs must not be written by the consumer)."""
+    view = array.view()
+    view.flags.writeable = False
+    return view
+
+
+def as_array(value: Any) -> NDArray[Any]:
+    """``value`` as a contiguous ndarray (async payloads)."""
+    return np.ascontiguousarray(value)

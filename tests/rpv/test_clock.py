@@ -1,0 +1,91 @@
+"""The vertical-sync clock on absolute deadlines, driven by the fake clock (no sleeps)."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+import pytest
+
+from rpv_async.clock import Clock, MonotonicClock, VsyncClock
+from rpv_async.testing import FakeClock
+
+
+def test_due_times_are_absolute_no_drift() -> None:
+    clock = VsyncClock(30.0, epoch=1000.0, clock=FakeClock(1000.0))
+    # Frame 10,000 is due at epoch + 10000/rate exactly: computed, never accumulated.
+    assert clock.due(10_000) == pytest.approx(1000.0 + 10_000 / 30.0, abs=1e-9)
+    assert clock.tick_at(1000.0 + 10_000 / 30.0 + 1e-6) == 10_000
+    assert clock.tick_at(999.0) == -1
+
+
+def test_rate_must_be_positive() -> None:
+    with pytest.raises(ValueError, match="rate must be > 0"):
+        VsyncClock(0.0, epoch=0.0)
+
+
+def test_fake_clock_satisfies_the_clock_protocol() -> None:
+    assert isinstance(FakeClock(), Clock)
+    assert isinstance(MonotonicClock(), Clock)
+
+
+async def test_ticks_fire_at_their_due_times() -> None:
+    fake = FakeClock(50.0)
+    vsync = VsyncClock(10.0, epoch=50.0, clock=fake)
+    seen: list[tuple[int, float, float]] = []
+
+    async def consume() -> None:
+        async for t, due in vsync.ticks(0, 5):
+            seen.append((t, due, fake.now()))
+
+    task = asyncio.create_task(consume())
+    await fake.advance(0.0)
+    assert [s[0] for s in seen] == [0]  # tick 0 is due at the epoch itself
+    await fake.advance(0.25)
+    assert [s[0] for s in seen] == [0, 1, 2]  # due at 50.1 and 50.2, not 50.3 yet
+    await fake.advance(1.0)
+    await task
+    assert [s[0] for s in seen] == [0, 1, 2, 3, 4]
+    for t, due, now in seen:
+        assert due == pytest.approx(50.0 + t / 10.0)
+        assert now == pytest.approx(due)  # the fake wakes each wait exactly at its deadline
+    assert vsync.lateness == pytest.approx([0.0] * 5)
+
+
+async def test_a_slow_consumer_gets_late_ticks_at_once_and_none_skipped() -> None:
+    fake = FakeClock(0.0)
+    vsync = VsyncClock(100.0, epoch=0.0, clock=fake)
+    got: list[int] = []
+    gen = vsync.ticks(0, 4)
+    got.append((await gen.__anext__())[0])
+    await fake.advance_to(0.035)  # the consumer was busy for 3.5 periods
+    for _ in range(3):
+        got.append((await gen.__anext__())[0])
+    assert got == [0, 1, 2, 3]
+    # Ticks 1..3 were yielded late (at 0.035) but their due times stayed on the grid.
+    assert vsync.lateness[1:] == pytest.approx([0.025, 0.015, 0.005])
+    assert vsync.due(3) == pytest.approx(0.03)
+
+
+async def test_cancelled_wait_leaves_nothing_pending() -> None:
+    fake = FakeClock(0.0)
+    task = asyncio.create_task(fake.wait_until(5.0))
+    await asyncio.sleep(0)
+    assert fake.pending == 1
+    task.cancel()
+    with pytest.raises(asyncio.CancelledError):
+        await task
+    assert fake.pending == 0
+    await fake.advance(10.0)  # waking a cancelled wait must not raise
+
+
+async def test_real_clock_never_wakes_early() -> None:
+    # Real time (about 30 ms): the precise wait must never return before its deadline. Its
+    # lateness is a benchmark figure (scripts/bench_cluster.py), not asserted here, because
+    # this 2-core machine is shared and any latency bound would be flaky.
+    clock = MonotonicClock(spin_s=0.0002)
+    for i in range(10):
+        deadline = time.monotonic() + 0.002 + i * 0.0003
+        await clock.wait_until(deadline)
+        assert time.monotonic() >= deadline
+    await clock.wait_until(time.monotonic() - 1.0)  # a past deadline returns at once

@@ -1,0 +1,172 @@
+"""The node service in one event loop: start-up, FSS routing, refusal of bad peers, failures.
+
+Clusters run at 30 fps for 45 frames (1.5 s) over real Unix sockets in a temporary
+directory. No bound here depends on timing finer than "the run completes".
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import random
+import shutil
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from rpv_async import NodeFailed, wire
+from rpv_async.config import load_connection
+from rpv_async.node import Node, TaskDef, invoke, resolve_task
+from rpv_async.testing import run_cluster, short_tmpdir
+
+DATA = Path(__file__).parent / "data" / "node"
+
+
+async def test_two_nodes_deliver_every_frame_from_frame_zero() -> None:
+    conn = load_connection(DATA / "two_node_small.yaml")
+    results = await run_cluster(conn)
+    post = results[2].summary["post"]
+    # Start-up loses nothing: the epoch is broadcast only after every node is connected.
+    assert post["frames"] == list(range(45))
+    assert post["pattern_errors"] == 0
+    assert results[1].summary["processed"] == 45
+    assert results[0].summary["fss_ticks"] == 45 + 1  # frames + the sink's lag
+    assert results[2].summary["lag"] == 1
+
+
+async def test_fss_from_two_predecessors_is_acted_on_once() -> None:
+    conn = load_connection(DATA / "diamond.yaml")
+    results = await run_cluster(conn)
+    sink = results[4].summary
+    assert sink["due"] == 45 and sink["processed"] == 45
+    assert sink["fss_received"] == 45 + 2  # one per tick, not one per predecessor
+    assert sink["post"]["pattern_errors"] == 0  # both gathered copies checked
+
+
+async def _expect_closed(reader: asyncio.StreamReader) -> bool:
+    try:
+        async with asyncio.timeout(8):  # > the 5 s handshake timeout
+            while await reader.read(4096):
+                pass
+    except TimeoutError:
+        return False
+    return True
+
+
+async def _random_bytes(path: str) -> bool:
+    reader, writer = await asyncio.open_unix_connection(path)
+    writer.write(random.Random(7).randbytes(512))
+    closed = await _expect_closed(reader)
+    writer.close()
+    return closed
+
+
+async def _hello(path: str, *, cluster: str, secret: bytes) -> bool:
+    """Open a control link claiming to be PC 2, proving ``secret``; True if refused."""
+    reader, writer = await asyncio.open_unix_connection(path)
+    nonce = wire.new_nonce()
+    want = {"kind": "control"}
+    writer.write(wire.encode_hello(cluster, 2, nonce, want))
+    decoder = wire.Decoder()
+    decoder.allowed = frozenset({wire.Kind.CHALLENGE, wire.Kind.WELCOME, wire.Kind.CONTROL})
+    refused = True
+    try:
+        async with asyncio.timeout(8):
+            while True:
+                data = await reader.read(4096)
+                if not data:
+                    break
+                for ev in decoder.feed(data):
+                    if isinstance(ev, wire.Challenge):
+                        mac = wire.client_mac(secret, cluster, 2, ev.pc, nonce, ev.nonce, want)
+                        writer.write(wire.encode_proof(mac))
+                    elif isinstance(ev, wire.Welcome):
+                        refused = False
+    except TimeoutError:
+        refused = False
+    writer.close()
+    return refused
+
+
+async def test_bad_peers_are_refused_while_real_peers_are_served() -> None:
+    conn = load_connection(DATA / "two_node_small.yaml")
+    outcomes: dict[str, bool] = {}
+
+    async def attack(nodes: dict[int, Node]) -> None:
+        sync = nodes[0]
+        while sync.last_fss < 5:  # the cluster is running
+            await asyncio.sleep(0.01)
+        assert sync.links.run_dir is not None
+        path = os.path.join(sync.links.run_dir, "0.sock")
+        outcomes["random bytes"] = await _random_bytes(path)
+        outcomes["wrong secret"] = await _hello(path, cluster="small", secret=b"guess")
+        outcomes["wrong cluster"] = await _hello(path, cluster="other",
+                                                 secret=b"test-secret")
+        outcomes["refused count"] = sync.links.refused_count >= 3
+
+    results = await run_cluster(conn, on_nodes=attack)
+    assert outcomes == {"random bytes": True, "wrong secret": True, "wrong cluster": True,
+                        "refused count": True}
+    # The real peers were served throughout: every frame arrived intact.
+    post = results[2].summary["post"]
+    assert post["frames"] == list(range(45)) and post["pattern_errors"] == 0
+
+
+def _boom(inputs: Any, outputs: Any, async_inputs: Any, state: Any) -> None:
+    if inputs.frame == 5:
+        raise ValueError("boom")
+
+
+async def test_a_task_error_fails_every_node_with_that_nodes_reason() -> None:
+    conn = load_connection(DATA / "two_node_small.yaml")
+    with pytest.raises(BaseExceptionGroup) as info:
+        await run_cluster(conn, tasks={2: TaskDef("rpv.sink", _boom)}, timeout=20)
+    failures = [e for e in info.value.exceptions if isinstance(e, NodeFailed)]
+    assert len(failures) == 3
+    for exc in failures:
+        assert "node 2 user frame 5: ValueError: boom" in exc.reason, exc.reason
+
+
+def test_the_sync_node_task_is_registered() -> None:
+    assert resolve_task("rpv.sync").user is None
+
+
+async def test_the_socket_fallback_data_plane_delivers_too(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # RPV_LINKS=socket: frames copied over the socket instead of shared-memory channels.
+    monkeypatch.setenv("RPV_LINKS", "socket")
+    conn = load_connection(DATA / "two_node_small.yaml")
+    results = await run_cluster(conn)
+    post = results[2].summary["post"]
+    assert post["frames"] == list(range(45)) and post["pattern_errors"] == 0
+
+
+async def test_invoke_runs_one_pc_beside_the_others() -> None:
+    # The paper's RPV_Invoke: PC 2 runs our own pre/user/post through invoke() (blocking, its
+    # own event loop, in a thread); PCs 0 and 1 run in this loop.
+    conn = load_connection(DATA / "two_node_small.yaml")
+    seen: list[int] = []
+
+    def pre(args: dict[str, Any]) -> dict[str, Any]:
+        return {"scale": args["scale"]}
+
+    def user(inputs: Any, outputs: Any, async_inputs: Any, state: dict[str, Any]) -> None:
+        assert not inputs["in"].flags.writeable  # inputs are read-only views
+        seen.append(inputs.frame * state["scale"])
+
+    def post(state: dict[str, Any]) -> dict[str, Any]:
+        return {"count": len(seen)}
+
+    run_dir = short_tmpdir()
+    try:
+        invoked = asyncio.create_task(asyncio.to_thread(
+            invoke, conn, "data_missing", None, pre, user, post, {"scale": 2}, pc=2,
+            secret=b"test-secret", run_dir=run_dir))
+        results = await run_cluster(conn, pcs=[0, 1], run_dir=run_dir)
+        result = await invoked
+    finally:
+        shutil.rmtree(run_dir, ignore_errors=True)
+    assert result.ok and result.summary["post"] == {"count": 45}
+    assert seen == [2 * f for f in range(45)]
+    assert results[1].summary["processed"] == 45

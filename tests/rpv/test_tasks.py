@@ -1,0 +1,83 @@
+"""Built-in tasks' test pattern, and the task registry (decorator and module:function)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rpv_async.node import TaskDef, resolve_task, task
+from rpv_async.tasks import check_pattern, classify, fill_pattern
+
+DATA = Path(__file__).parent / "data" / "node"
+
+
+@pytest.mark.parametrize("shape,dtype", [((240, 320, 2), "uint8"), ((7,), "uint8"),
+                                         ((16, 3), "float32")])
+def test_pattern_round_trip(shape: tuple[int, ...], dtype: str) -> None:
+    arr = np.zeros(shape, dtype=dtype)
+    fill_pattern(arr, 1234)
+    assert check_pattern(arr, 1234)
+    assert not check_pattern(arr, 1235)
+
+
+def test_pattern_detects_a_single_flipped_byte() -> None:
+    arr = np.zeros((120, 160, 2), np.uint8)
+    fill_pattern(arr, 9)
+    arr.reshape(-1)[12345] ^= 1
+    assert not check_pattern(arr, 9)
+
+
+def test_classify_tells_the_three_fallbacks_apart() -> None:
+    n = 1000
+    partial = np.zeros(n, np.uint8)
+    fill_pattern(partial, 20, part=slice(0, n // 2))  # first half written, then aborted
+    previous = np.zeros(n, np.uint8)
+    fill_pattern(previous, 17)
+    value = np.full(n, 7, np.uint8)
+    complete = np.zeros(n, np.uint8)
+    fill_pattern(complete, 20)
+    assert classify(partial, 20) == "partial"
+    assert classify(previous, 20) == "previous"
+    assert classify(value, 20) == "value"
+    assert classify(complete, 20) == "complete"
+    assert classify(np.arange(n, dtype=np.uint8)[::-1].copy(), 20) == "other"
+
+
+def test_builtin_keywords_resolve() -> None:
+    for keyword in ("rpv.sync", "rpv.source", "rpv.relay", "rpv.sink", "rpv.burn"):
+        assert resolve_task(keyword).keyword == keyword
+    assert resolve_task("rpv.sync").user is None  # the sync PC only emits the FSS
+
+
+def test_decorator_registers_and_refuses_a_second_function() -> None:
+    @task("test.tasks.noop")
+    def noop(inputs: object, outputs: object, async_inputs: object, state: object) -> None:
+        """Does nothing."""
+
+    found = resolve_task("test.tasks.noop")
+    assert found.user is noop and found.doc == "Does nothing."
+    with pytest.raises(ValueError, match="already registered"):
+        @task("test.tasks.noop")
+        def other(inputs: object, outputs: object, async_inputs: object, state: object) -> None:
+            pass
+
+
+def test_module_function_keyword(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.syspath_prepend(str(DATA))
+    found = resolve_task("user_tasks:double")
+    assert isinstance(found, TaskDef) and found.user is not None
+    assert found.user.__name__ == "double"
+    sys.modules.pop("user_tasks", None)
+
+
+@pytest.mark.parametrize("keyword,match", [
+    ("no.such.task", "no task registered under keyword 'no.such.task'"),
+    ("no_such_module_xyz:f", "cannot import 'no_such_module_xyz'"),
+    ("rpv_async.tasks:missing", "has no 'missing'"),
+])
+def test_unknown_keywords_say_what_is_wrong(keyword: str, match: str) -> None:
+    with pytest.raises(LookupError, match=match):
+        resolve_task(keyword)

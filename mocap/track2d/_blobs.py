@@ -1,0 +1,268 @@
+"""Skin blobs: initial labelling and the deformable ellipse (paper 3.3.2-3.3.3, eqs. 3-4).
+
+A blob starts as a Gaussian ``e = (mu, Sigma)`` and is refined by a local deformation ``d(s)``
+of its ellipse, ``p(s) = e(s) + d(s)`` (eq. 3):
+
+1. *Initial labelling*: every skin pixel in the bounding box goes to the blob whose predicted
+   2-D position is nearest (within a gate); the pixels of each blob give ``(mu', Sigma')``.
+2. *Boundary search*: ``n_points`` points are placed on the ellipse ``mu' + 2 sqrt(Sigma')``
+   (the rim of a uniformly filled ellipse lies at two standard deviations). At each point a
+   window ``W`` of ``2 * half_window`` samples along the outward normal (three lines wide)
+   slides over offsets ``d`` in ``[-search, search]``; the separability of eq. 4,
+
+       J = 1 / | N_W / 2 - sum_W p(skin) + eps |,
+
+   is largest where half the window is skin, i.e. on the skin boundary. Eq. 4's side
+   condition (``sum n > 0``: the skin lies on the side toward ``mu'``) is enforced by
+   requiring the inner half to hold clearly more skin than the outer half; where no offset
+   qualifies, the point stays on the initial ellipse. A circular 3-point median removes
+   single outliers.
+3. *Position*: the centroid (and covariance, area) of the skin pixels inside the deformed
+   contour.
+
+All coordinates here are ROI-local OpenCV pixels ``(x, y)`` as float.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "BlobEstimate",
+    "deform_ellipse",
+    "ellipse_points",
+    "initial_labelling",
+    "moments_in_contour",
+]
+
+_SUB = 16  # sub-pixel factor for cv2.fillPoly (shift=4)
+_PIXEL_VAR = np.eye(2) / 12.0  # variance of a unit square pixel
+
+
+@dataclass(frozen=True)
+class BlobEstimate:
+    """One blob's result: ``mean`` ``(2,)``, ``cov`` ``(2, 2)`` px^2, ``area`` px, ``contour``
+    ``(M, 2)`` px, ``edge_fraction`` (share of contour points that found a boundary)."""
+
+    mean: NDArray[np.float64]
+    cov: NDArray[np.float64]
+    area: float
+    contour: NDArray[np.float32]
+    edge_fraction: float
+
+
+def initial_labelling(
+    xy: NDArray[np.floating],
+    predicted: NDArray[np.floating],
+    gate: NDArray[np.floating],
+    covariances: NDArray[np.floating] | None = None,
+) -> NDArray[np.intp]:
+    """Label points ``xy`` ``(N, 2)`` with the index of the nearest ``predicted`` ``(K, 2)``.
+
+    Nearness is Euclidean, or, with ``covariances`` ``(K, 2, 2)`` (the blobs' last shapes),
+    the Gaussian cost ``(x - mu)^T Sigma^-1 (x - mu) + log det Sigma`` so that a small blob
+    (a hand) in front of a large one (the face) keeps about its own size instead of half the
+    skin between them. A point farther than ``gate[k]`` (px, Euclidean) from the chosen
+    prediction, or whose predictions are all NaN, gets ``-1``. Returns ``(N,)`` labels.
+    """
+    if len(xy) == 0 or len(predicted) == 0:
+        return np.full(len(xy), -1, np.intp)
+    diff = xy[:, None, :] - predicted[None, :, :]
+    d2 = (diff**2).sum(axis=2)
+    d2 = np.where(np.isnan(d2), np.inf, d2)
+    if covariances is None:
+        cost = d2
+    else:
+        cov = np.asarray(covariances, np.float64)
+        inv = np.linalg.inv(cov)
+        maha = np.einsum("nki,kij,nkj->nk", diff, inv, diff)
+        cost = np.where(np.isfinite(d2), maha + np.log(np.linalg.det(cov))[None, :], np.inf)
+    labels = np.argmin(cost, axis=1)
+    rows = np.arange(len(xy))
+    labels[~np.isfinite(cost[rows, labels])] = -1
+    best = d2[rows, np.maximum(labels, 0)]
+    labels[best > np.asarray(gate)[np.maximum(labels, 0)] ** 2] = -1
+    return labels
+
+
+def ellipse_points(
+    mean: NDArray[np.floating], cov: NDArray[np.floating], n: int, scale: float = 2.0
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """``n`` points on the ellipse ``scale``-sigma of ``(mean, cov)`` and their outward normals.
+
+    Returns ``(points (n, 2), normals (n, 2) unit, axes (2,))``; semi-axes (major first)
+    are at least 1.5 px.
+    """
+    # Closed-form eigen decomposition of the symmetric 2x2 covariance (no LAPACK call).
+    a, b, c = float(cov[0][0]), float(cov[0][1]), float(cov[1][1])
+    half_tr, diff = 0.5 * (a + c), 0.5 * (a - c)
+    root = math.sqrt(diff * diff + b * b)
+    phi = 0.5 * math.atan2(2.0 * b, a - c)
+    a0 = max(scale * math.sqrt(max(half_tr + root, 0.0)), 1.5)
+    a1 = max(scale * math.sqrt(max(half_tr - root, 0.0)), 1.5)
+    cos_t, sin_t = _circle(n)
+    cp, sp = math.cos(phi), math.sin(phi)
+    lx, ly = a0 * cos_t, a1 * sin_t
+    points = np.empty((n, 2))
+    points[:, 0] = float(mean[0]) + cp * lx - sp * ly
+    points[:, 1] = float(mean[1]) + sp * lx + cp * ly
+    gx, gy = cos_t / a0, sin_t / a1
+    norm = np.sqrt(gx * gx + gy * gy)
+    normals = np.empty((n, 2))
+    normals[:, 0] = (cp * gx - sp * gy) / norm
+    normals[:, 1] = (sp * gx + cp * gy) / norm
+    return points, normals, np.array([a0, a1])
+
+
+@functools.lru_cache(maxsize=8)
+def _neighbours(n: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    i = np.arange(n)
+    return (i - 1) % n, (i + 1) % n
+
+
+@functools.lru_cache(maxsize=8)
+def _circle(n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    theta = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    return np.cos(theta), np.sin(theta)
+
+
+def deform_ellipse(
+    likelihood: NDArray[np.float32],
+    mean: NDArray[np.floating],
+    cov: NDArray[np.floating],
+    *,
+    n_points: int = 24,
+    half_window: int = 3,
+    search: int | None = None,
+    min_contrast: float = 0.35,
+    eps: float = 0.05,
+) -> tuple[NDArray[np.float32], float]:
+    """Deformed contour of the blob ``(mean, cov)`` on ``likelihood`` (eq. 4).
+
+    Args:
+        likelihood: ``(H, W)`` float32 skin likelihood in ``[0, 1]`` (ROI).
+        mean, cov: the initial ellipse (ROI px).
+        n_points: contour points.
+        half_window: samples on each side of the candidate boundary (``N_W / 2``).
+        search: largest offset tried along each normal (px); default from the ellipse size.
+        min_contrast: the inner half must hold at least this much more skin (mean
+            likelihood) than the outer half for a boundary to count.
+        eps: eq. 4's epsilon, in window-mean units.
+
+    Returns ``(contour (n_points, 2) float32, fraction of points that found a boundary)``.
+    """
+    points, normals, axes = ellipse_points(mean, cov, n_points)
+    h = int(half_window)
+    if search is None:
+        search = int(np.clip(round(0.6 * float(axes.mean()) + 2), 4, 12))
+    d_max = int(search)
+    k = 2 * (d_max + h)
+    u = np.arange(k, dtype=np.float64) - (d_max + h) + 0.5
+    lines = np.array([-1.0, 0.0, 1.0])
+    # Sample positions (n_points * 3 lines, k) along each normal, three lines wide.
+    nx, ny = normals[:, 0], normals[:, 1]
+    bx = (points[:, 0:1] - lines[None, :] * ny[:, None]).reshape(-1, 1)
+    by = (points[:, 1:2] + lines[None, :] * nx[:, None]).reshape(-1, 1)
+    sx = (bx + np.repeat(nx, 3)[:, None] * u[None, :]).astype(np.float32)
+    sy = (by + np.repeat(ny, 3)[:, None] * u[None, :]).astype(np.float32)
+    samples = cv2.remap(likelihood, sx, sy, cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+    prof = samples.reshape(n_points, 3, k).sum(axis=1) * (1.0 / 3.0)
+    csum = np.zeros((n_points, k + 1))
+    np.cumsum(prof, axis=1, out=csum[:, 1:])
+    offsets = np.arange(-d_max, d_max + 1)
+    start = offsets + d_max
+    mid = csum[:, start + h]
+    inner = mid - csum[:, start]
+    outer = csum[:, start + 2 * h] - mid
+    j = 1.0 / (np.abs(h - (inner + outer)) / h + eps)
+    # Among equally good offsets prefer the one nearest the initial ellipse.
+    score = np.where((inner - outer) > min_contrast * h, j - 1e-3 * np.abs(offsets), -np.inf)
+    best = np.argmax(score, axis=1)
+    found = np.isfinite(score[np.arange(n_points), best])
+    d = np.where(found, offsets[best], 0).astype(np.float64)
+    if n_points >= 3:
+        # Circular 3-point median: a + b + c - min - max.
+        prev_i, next_i = _neighbours(n_points)
+        prev, nxt = d[prev_i], d[next_i]
+        d = (prev + d + nxt - np.minimum(np.minimum(prev, d), nxt)
+             - np.maximum(np.maximum(prev, d), nxt))
+    contour = points + d[:, None] * normals
+    return contour.astype(np.float32), float(found.mean())
+
+
+def moments_in_contour(
+    skin: NDArray[np.uint8], contour: NDArray[np.floating]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float] | None:
+    """Centroid ``(2,)``, covariance ``(2, 2)`` and area of the non-zero ``skin`` pixels
+    inside the closed polygon ``contour`` ``(M, 2)``; ``None`` when there are none.
+
+    ``skin`` is an ``(H, W)`` uint8 mask (0 or 255) in the same ROI coordinates.
+    """
+    hgt, wid = skin.shape
+    x0 = max(int(np.floor(contour[:, 0].min())), 0)
+    y0 = max(int(np.floor(contour[:, 1].min())), 0)
+    x1 = min(int(np.ceil(contour[:, 0].max())) + 1, wid)
+    y1 = min(int(np.ceil(contour[:, 1].max())) + 1, hgt)
+    if x1 <= x0 or y1 <= y0:
+        return None
+    canvas = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    poly = np.round((contour - (x0, y0)) * _SUB).astype(np.int32)
+    cv2.fillPoly(canvas, [poly], 255, cv2.LINE_8, 4)
+    inside = cv2.bitwise_and(canvas, skin[y0:y1, x0:x1])
+    m = cv2.moments(inside, binaryImage=True)
+    if m["m00"] <= 0:
+        return None
+    mean = np.array([m["m10"] / m["m00"] + x0, m["m01"] / m["m00"] + y0])
+    cov = np.array([[m["mu20"], m["mu11"]], [m["mu11"], m["mu02"]]]) / m["m00"]
+    # A pixel is a unit square: add its own variance so one-pixel blobs are not singular.
+    cov += _PIXEL_VAR
+    return mean, cov, float(m["m00"])
+
+
+def sleeve_offset(
+    mean: NDArray[np.floating],
+    cov: NDArray[np.floating],
+    silhouette: NDArray[np.uint8],
+    skin: NDArray[np.uint8],
+    *,
+    min_elongation: float = 1.4,
+    factor: float = 0.75,
+) -> NDArray[np.float64]:
+    """Shift ``(2,)`` from a hand's skin centroid to the centre of the hand itself.
+
+    A sleeve covers the wrist end of the hand by about one hand radius, so the centroid of
+    the skin that shows sits about one radius beyond the hand's centre, along the hand.
+    The hand's axis is the major axis of ``cov``; its wrist end is the end where the
+    silhouette continues without skin (the sleeve). The shift is ``factor * r`` toward the
+    wrist, with ``r = sqrt(3 * minor variance)`` (a uniform band of half-width ``r`` has
+    variance ``r^2 / 3``); ``factor`` < 1 because the rounded, anti-aliased rim makes ``r``
+    come out large (0.75 measured on the synthetic studio). No shift when the blob is not elongated (a hand seen end-on), or when
+    neither or both ends continue into the sleeve. ROI pixel coordinates.
+    """
+    vals, vecs = np.linalg.eigh(np.asarray(cov, np.float64))
+    if vals[0] <= 0 or vals[1] < min_elongation**2 * vals[0]:
+        return np.zeros(2)
+    axis = vecs[:, 1]
+    half_len = np.sqrt(3.0 * vals[1])
+    radius = np.sqrt(3.0 * vals[0])
+    h, w = silhouette.shape
+    sleeve = []
+    for sign in (1.0, -1.0):
+        hits = 0
+        for step in (1.5, 3.0):
+            x, y = np.asarray(mean) + sign * (half_len + step) * axis
+            xi, yi = int(round(x)), int(round(y))
+            if 0 <= xi < w and 0 <= yi < h and silhouette[yi, xi] and not skin[yi, xi]:
+                hits += 1
+        sleeve.append(hits == 2)
+    if sleeve[0] == sleeve[1]:
+        return np.zeros(2)
+    toward_wrist = axis if sleeve[0] else -axis
+    return factor * radius * toward_wrist  # type: ignore[no-any-return]

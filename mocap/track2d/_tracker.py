@@ -1,0 +1,394 @@
+"""The per-camera 2-D tracker: one call per frame (paper 3.3.1-3.3.3 and 3.3.5).
+
+:class:`Tracker` chains the steps for one camera, keeping what it needs between frames:
+
+1. frame (YUYV or BGR) to BGR, background subtraction, silhouette and bounding box;
+2. skin likelihood (eqs. 1-2) inside the bounding box only, masked by the silhouette;
+3. skin blobs for head and hands: initial labelling by proximity to the predicted positions,
+   deformable ellipse (eq. 4), centroid inside the deformed contour;
+4. torso centroid and feet from the silhouette (:mod:`._silhouette_points`), the torso
+   averaged with a point placed from the head blob by body proportions;
+5. occlusion: a blob predicted invisible keeps its initial ellipse and is flagged.
+
+Predictions come from the integration node (reprojected 3-D positions and Z-buffer
+visibility); where none are given the tracker predicts from its own last two positions
+(constant velocity). A skin blob without a prediction, or lost for a frame, is reacquired
+from the connected skin regions not claimed by the others: the head is the region nearest
+the top centre of the bounding box, hands are the largest remaining ones (facing the
+camera, the left hand is on the image's right).
+
+Pure numpy/OpenCV, no I/O, no asyncio: the camera node calls :meth:`Tracker.update` once per
+frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from ._background import BackgroundModel, Silhouette
+from ._blobs import (
+    deform_ellipse,
+    ellipse_points,
+    initial_labelling,
+    moments_in_contour,
+    sleeve_offset,
+)
+from ._cv import compare, u8
+from ._frames import to_bgr
+from ._silhouette_points import feet_points, torso_point
+from ._skin import SkinModel
+
+__all__ = ["POINT_NAMES", "Observation2D", "Tracker"]
+
+#: The six tracked points, in the project-wide order (``mocap.body.POINT_NAMES``).
+POINT_NAMES = ("torso", "head", "left_hand", "right_hand", "left_foot", "right_foot")
+_SKIN = (1, 2, 3)
+_FEET = (4, 5)
+_KERNEL3 = np.ones((3, 3), np.uint8)
+_EMPTY = np.zeros((0, 2), np.float32)
+_PIXEL_VAR = np.eye(2) / 12.0  # variance of a unit square pixel
+
+
+def _empty_contours() -> tuple[NDArray[np.float32], ...]:
+    return tuple(_EMPTY for _ in POINT_NAMES)
+
+
+@dataclass(frozen=True)
+class Observation2D:
+    """What one camera saw in one frame, per point in :data:`POINT_NAMES` order.
+
+    Attributes:
+        positions: ``(6, 2)`` float64 image points (OpenCV pixels, x right, y down); NaN =
+            not found.
+        covariances: ``(6, 2, 2)`` px^2 spread of the pixels behind each point (NaN when
+            not found).
+        areas: ``(6,)`` pixels behind each point (0 when not found).
+        confidence: ``(6,)`` in ``[0, 1]``: for skin blobs the share of contour points that
+            found a colour boundary; 1 for silhouette points that were found; lower for
+            occluded blobs; 0 when not found.
+        visible: ``(6,)`` bool, found and not occluded.
+        occluded: ``(6,)`` bool, predicted occluded: position from the initial ellipse.
+        contours: six ``(M, 2)`` float32 outlines in image pixels, for display (empty when
+            not found; skin blobs only).
+        bbox: the person's bounding box ``(x, y, w, h)`` or ``None``.
+    """
+
+    positions: NDArray[np.float64]
+    covariances: NDArray[np.float64]
+    areas: NDArray[np.float64]
+    confidence: NDArray[np.float64]
+    visible: NDArray[np.bool_]
+    occluded: NDArray[np.bool_]
+    contours: tuple[NDArray[np.float32], ...] = field(default_factory=_empty_contours)
+    bbox: tuple[int, int, int, int] | None = None
+
+    @classmethod
+    def empty(cls, occluded: NDArray[np.bool_] | None = None) -> Observation2D:
+        """An observation with nothing found."""
+        occ = np.zeros(6, bool) if occluded is None else occluded.copy()
+        return cls(
+            np.full((6, 2), np.nan), np.full((6, 2, 2), np.nan), np.zeros(6), np.zeros(6),
+            np.zeros(6, bool), occ,
+        )
+
+
+class Tracker:
+    """Stateful 2-D tracker for one camera.
+
+    Args:
+        skin_model: the fitted eq. 1-2 model.
+        background: this camera's background model (updated in place as a running median
+            when ``update_background``).
+        n_points: contour points per deformable ellipse.
+        half_window: eq. 4 window half-length (px).
+        min_blob_pixels: fewer skin pixels than this and a blob counts as not found.
+        update_background: keep the background model up to date outside the person.
+        coast_frames: how many frames a lost point is still predicted from its last
+            position and velocity before it must be reacquired from scratch.
+        sleeve_correction: move each hand from the centroid of its visible skin to the
+            centre of the hand, 0.75 hand radii toward the sleeve (see
+            :func:`~mocap.track2d.sleeve_offset`).
+        head_to_torso: distance from the head centre to a second torso estimate, in head
+            radii; the torso point is the mean of it and the silhouette's torso region
+            (0 = the region alone). The body model puts the torso
+            centroid 0.235 h below the head centre and gives the head a radius of 0.046 h
+            (ratio 5.1; the synthetic studio measures 5.13 from the tracked head blobs).
+        radius_frames: the head radius used as that scale is the median over this many
+            recent frames in which the head was seen whole.
+    """
+
+    def __init__(
+        self,
+        skin_model: SkinModel,
+        background: BackgroundModel,
+        *,
+        n_points: int = 24,
+        half_window: int = 3,
+        min_blob_pixels: int = 6,
+        update_background: bool = True,
+        coast_frames: int = 5,
+        sleeve_correction: bool = True,
+        head_to_torso: float = 5.1,
+        radius_frames: int = 15,
+    ) -> None:
+        self.skin_model = skin_model
+        self.background = background
+        self.n_points = n_points
+        self.half_window = half_window
+        self.min_blob_pixels = min_blob_pixels
+        self.update_background = update_background
+        self.coast_frames = coast_frames
+        self.sleeve_correction = sleeve_correction
+        self.head_to_torso = head_to_torso
+        self.radius_frames = max(1, radius_frames)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the past (positions, velocities, blob sizes)."""
+        self._pos = np.full((6, 2), np.nan)
+        self._vel = np.zeros((6, 2))
+        self._area = np.zeros(6)
+        self._cov = np.full((6, 2, 2), np.nan)
+        self._lost = np.full(6, 10**6)
+        self._head_radii: list[float] = []
+        self.last_silhouette: Silhouette | None = None
+
+    # -- predictions ----------------------------------------------------------------
+    def _own_prediction(self) -> NDArray[np.float64]:
+        pred = self._pos + self._vel
+        pred[self._lost > self.coast_frames] = np.nan
+        return pred
+
+    def _acquire(
+        self,
+        skin8: NDArray[np.uint8],
+        pred: NDArray[np.float64],
+        bbox_roi: tuple[int, int, int, int],
+    ) -> None:
+        """Fill NaN skin predictions (ROI px, in place) from unclaimed skin regions."""
+        n, _, stats, cents = cv2.connectedComponentsWithStats(skin8, connectivity=8)
+        if n <= 1:
+            return
+        x, y, w, h = bbox_roi
+        known = [pred[i] for i in _SKIN if np.isfinite(pred[i]).all()]
+        cand = []
+        for c in range(1, n):
+            area = stats[c, cv2.CC_STAT_AREA]
+            if area < self.min_blob_pixels:
+                continue
+            ctr = cents[c]
+            if any(np.hypot(*(ctr - k)) < 0.06 * h + 3 for k in known):
+                continue  # already someone's blob
+            cand.append((float(area), ctr))
+        if np.isnan(pred[1]).any() and cand:
+            top = np.array([x + w / 2, y + 0.08 * h])
+            j = int(np.argmin([np.hypot(*(c - top)) for _, c in cand]))
+            if cand[j][1][1] < y + 0.4 * h:
+                pred[1] = cand.pop(j)[1]
+        cand.sort(key=lambda a: -a[0])
+        missing = [i for i in (2, 3) if np.isnan(pred[i]).any()]
+        if len(missing) == 2 and len(cand) >= 2:
+            a, b = cand[0][1], cand[1][1]
+            pred[2], pred[3] = (a, b) if a[0] >= b[0] else (b, a)
+        elif missing and cand:
+            pred[missing[0]] = cand[0][1]
+
+    def _torso(
+        self,
+        sil_roi: NDArray[np.uint8],
+        head: NDArray[np.float64],
+        head_cov: NDArray[np.float64] | None,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], float] | None:
+        """Torso point (ROI px), covariance and area; see :mod:`._silhouette_points`.
+
+        ``head_cov`` is the head blob's covariance when the head was seen whole this frame;
+        then the torso sits ``head_to_torso`` head radii from the head centre along the
+        axis toward the silhouette's torso region (body proportions), which is steadier
+        than the region's own centroid when arms fold over the chest or legs close.
+        """
+        anchor = head if np.isfinite(head).all() else None
+        region = torso_point(sil_roi, anchor)
+        if region is None:
+            return None
+        mean, cov, area = region[0], region[1], region[2]
+        if anchor is not None and head_cov is not None and self.head_to_torso > 0:
+            lam_min = 0.5 * (head_cov[0, 0] + head_cov[1, 1]) - math.sqrt(
+                0.25 * (head_cov[0, 0] - head_cov[1, 1]) ** 2 + head_cov[0, 1] ** 2
+            )
+            # 2 sigma is the rim of the blob; the median over recent frames steadies it (the
+            # subject's distance to the camera changes slowly).
+            self._head_radii.append(2.0 * math.sqrt(max(lam_min, 0.0)))
+            del self._head_radii[: -self.radius_frames]
+            head_radius = float(np.median(self._head_radii))
+            axis = mean - anchor
+            dist = float(np.hypot(axis[0], axis[1]))
+            if head_radius > 1.0 and dist > head_radius:
+                scaled = anchor + (self.head_to_torso * head_radius / dist) * axis
+                # Half-and-half: the scaled point has a per-camera bias (the shaded rim of
+                # the head counts as skin in one camera, not in another), the region's
+                # centroid its own failures; their errors are largely independent.
+                mean = 0.5 * (mean + scaled)
+        return mean, cov, area
+
+    # -- the per-frame step ---------------------------------------------------------------
+    def update(
+        self,
+        frame: NDArray[np.uint8],
+        predicted_2d: NDArray[np.floating] | None = None,
+        predicted_visible: NDArray[np.bool_] | None = None,
+    ) -> Observation2D:
+        """Track one frame.
+
+        Args:
+            frame: YUYV ``(H, W, 2)`` or BGR ``(H, W, 3)`` uint8, the background's size.
+            predicted_2d: ``(6, 2)`` predicted image positions (px) from the integration
+                node; NaN rows (or ``None``) fall back to the tracker's own prediction.
+            predicted_visible: ``(6,)`` bool; ``False`` marks a point predicted occluded
+                (Z-buffer test on the integration node).
+
+        Returns the :class:`Observation2D` of this frame.
+        """
+        occluded = np.zeros(6, bool)
+        if predicted_visible is not None:
+            vis = np.asarray(predicted_visible)
+            if vis.shape != (6,):
+                raise ValueError(f"predicted_visible: expected shape (6,), got {vis.shape}")
+            occluded = ~vis.astype(bool)
+        pred = self._own_prediction()
+        if predicted_2d is not None:
+            given = np.asarray(predicted_2d, np.float64)
+            if given.shape != (6, 2):
+                raise ValueError(f"predicted_2d: expected shape (6, 2), got {given.shape}")
+            pred = np.where(np.isfinite(given), given, pred)
+        bgr = to_bgr(frame)
+        sil = self.background.subtract(bgr)
+        self.last_silhouette = sil
+        if sil.bbox is None:
+            self._lost += 1
+            return Observation2D.empty(occluded)
+        obs = self._track(bgr, sil, pred, occluded)
+        if self.update_background:
+            self.background.update(bgr, sil)
+        return obs
+
+    def _track(
+        self,
+        bgr: NDArray[np.uint8],
+        sil: Silhouette,
+        pred: NDArray[np.float64],
+        occluded: NDArray[np.bool_],
+    ) -> Observation2D:
+        assert sil.bbox is not None
+        bx, by, bw, bh = sil.bbox
+        img_h, img_w = bgr.shape[:2]
+        margin = 4
+        x0, y0 = max(bx - margin, 0), max(by - margin, 0)
+        x1, y1 = min(bx + bw + margin, img_w), min(by + bh + margin, img_h)
+        origin = np.array([x0, y0], np.float64)
+        sil_roi = sil.mask[y0:y1, x0:x1]
+        lik8 = self.skin_model.likelihood(bgr[y0:y1, x0:x1])
+        lik8 = u8(cv2.min(lik8, cv2.dilate(sil_roi, _KERNEL3)))
+        skin8 = compare(lik8, 127, cv2.CMP_GT)
+        lik = lik8.astype(np.float32) * np.float32(1.0 / 255.0)
+
+        positions = np.full((6, 2), np.nan)
+        covs = np.full((6, 2, 2), np.nan)
+        areas = np.zeros(6)
+        conf = np.zeros(6)
+        contours = list(_empty_contours())
+        pred_roi = pred - origin
+
+        # Skin blobs: head and hands.
+        if np.isnan(pred_roi[list(_SKIN)]).any():
+            self._acquire(skin8, pred_roi, (bx - x0, by - y0, bw, bh))
+        ys, xs = np.nonzero(skin8)
+        xy = np.stack([xs, ys], axis=1).astype(np.float64)
+        default_r = np.array([0.0, 0.065, 0.035, 0.035]) * bh
+        radius = np.where(self._area[: 4] > 0, np.sqrt(self._area[:4] / np.pi), default_r)
+        gate = np.array([2.5 * radius[i] + 0.04 * bh + 4.0 for i in _SKIN])
+        shapes = None
+        if np.isfinite(self._cov[list(_SKIN)]).all():
+            # Sizes of the blobs when last seen whole, inflated a little for motion blur.
+            shapes = self._cov[list(_SKIN)] * 1.2 + np.eye(2) * 1.0
+        labels = initial_labelling(xy, pred_roi[list(_SKIN)], gate, shapes)
+        counts = np.bincount(labels + 1, minlength=len(_SKIN) + 1)[1:]
+        owner = None
+        if (counts >= self.min_blob_pixels).sum() > 1:
+            # Which blob each skin pixel was labelled to (0 = none): pixels labelled to
+            # another blob count as non-skin for this one's boundary and centroid, so a hand
+            # in front of the face neither grows over the face nor averages it in.
+            owner = np.zeros(skin8.shape, np.uint8)
+            owner[ys, xs] = (labels + 1).astype(np.uint8)
+        for k, i in enumerate(_SKIN):
+            if counts[k] < self.min_blob_pixels:
+                continue
+            pts = xy[labels == k]
+            blob_lik, blob_skin = lik, skin8
+            if owner is not None:
+                foreign = compare(owner, 0, cv2.CMP_NE) & compare(owner, k + 1, cv2.CMP_NE)
+                if foreign.any():
+                    blob_skin = u8(cv2.bitwise_and(skin8, cv2.bitwise_not(foreign)))
+                    blob_lik = np.where(foreign > 0, np.float32(0.0), lik)
+            mu0 = pts.mean(axis=0)
+            d = pts - mu0
+            cov0 = d.T @ d / len(pts) + _PIXEL_VAR
+            if occluded[i]:
+                # 3.3.5: no boundary search for a hidden blob; its initial ellipse stands.
+                contour = ellipse_points(mu0, cov0, self.n_points)[0].astype(np.float32)
+                mean, cov, area, c = mu0, cov0, float(len(pts)), 0.3
+            else:
+                contour, edge = deform_ellipse(
+                    blob_lik, mu0, cov0, n_points=self.n_points, half_window=self.half_window
+                )
+                res = moments_in_contour(blob_skin, contour)
+                if res is None:
+                    mean, cov, area = mu0, cov0, float(len(pts))
+                else:
+                    mean, cov, area = res
+                if i != 1 and self.sleeve_correction:
+                    mean = mean + sleeve_offset(mean, cov, sil_roi, skin8)
+                c = edge
+            positions[i] = mean + origin
+            covs[i] = cov
+            areas[i] = area
+            conf[i] = c
+            contours[i] = contour + origin.astype(np.float32)
+
+        # Silhouette points: torso and feet.
+        # The torso region is cut at the hips by its distance from the head; a head hidden
+        # behind a hand is measured poorly, so its prediction anchors the cut instead, and
+        # only a head seen whole (all of its boundary found) lends its size as the scale.
+        head = positions[1] - origin
+        head_cov = None
+        if occluded[1] and np.isfinite(pred_roi[1]).all():
+            head = pred_roi[1]
+        elif np.isfinite(head).all() and conf[1] >= 0.9 and areas[1] >= 30:
+            head_cov = covs[1]
+        torso = self._torso(sil_roi, head, head_cov)
+        if torso is not None:
+            positions[0] = torso[0] + origin
+            covs[0], areas[0], conf[0] = torso[1], torso[2], 1.0
+        fpos, fcov, farea = feet_points(sil_roi, pred_roi[list(_FEET)], float(bh))
+        for k, i in enumerate(_FEET):
+            if np.isfinite(fpos[k]).all():
+                positions[i] = fpos[k] + origin
+                covs[i], areas[i], conf[i] = fcov[k], farea[k], 1.0
+
+        found = np.isfinite(positions).all(axis=1)
+        moved = positions - self._pos
+        self._vel = np.where(found[:, None] & np.isfinite(moved), moved, 0.0)
+        self._pos = np.where(found[:, None], positions, self._pos)
+        self._area = np.where(found, areas, self._area)
+        # Keep the shape of a blob seen whole (all boundary found) for the next labelling.
+        whole = found & ~occluded & (conf >= 0.75)
+        self._cov = np.where(whole[:, None, None], covs, self._cov)
+        self._lost = np.where(found, 0, self._lost + 1)
+        return Observation2D(
+            positions, covs, areas, conf, found & ~occluded, occluded.copy(),
+            tuple(contours), sil.bbox,
+        )

@@ -1,0 +1,150 @@
+#!/usr/bin/env python
+"""2-D tracking accuracy against the synthetic studio's ground truth.
+
+For every motion script (``mocap.studio.MOTIONS``) a 6-camera studio session is rendered;
+each camera gets its own :class:`mocap.track2d.Tracker` (background = the studio's empty
+room for that camera, skin model fitted on a *different* session of the same subject: the
+``wave`` script, frames 5 and 35, all cameras). Errors are pixel distances to the
+ground-truth 2-D points, counted for points the ground truth marks visible.
+
+Prediction modes (``--mode``):
+
+* ``feedback`` (default): what the integration node would send back, modelled as the
+  constant-velocity extrapolation ``2 p(t-1) - p(t-2)`` of the true 2-D points, and the true
+  visibility as the Z-buffer prediction;
+* ``self``: no predictions at all; the tracker predicts from its own past.
+
+``--pred-noise S`` adds Gaussian noise of S px to each predicted coordinate, to see how
+much the result leans on the prediction (the feet's search windows are narrow).
+
+Targets (issue 9): median <= 1.5 px, p95 <= 4 px, detection >= 98 % of visible points.
+Prints a table and saves JSON (``--json``, default ``runs/accuracy/track2d.json``).
+
+    .venv/bin/python scripts/accuracy_track2d.py [--frames 90] [--seed 0] [--mode feedback]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from mocap.track2d import POINT_NAMES, BackgroundModel, SkinModel, Tracker
+
+
+def _stats(err: np.ndarray) -> dict[str, float]:
+    """err: distances of visible points, NaN = not detected."""
+    found = err[np.isfinite(err)]
+    if len(err) == 0:
+        return {"n": 0}
+    return {
+        "n": int(len(err)),
+        "median_px": float(np.median(found)) if len(found) else float("nan"),
+        "p95_px": float(np.percentile(found, 95)) if len(found) else float("nan"),
+        "detection_rate": float(len(found) / len(err)),
+        "within_4px": float(np.mean(np.nan_to_num(err, nan=1e9) <= 4.0)),
+    }
+
+
+def run_motion(
+    motion: str, frames: int, seed: int, mode: str, pred_noise: float = 0.0
+) -> tuple[np.ndarray, list[float]]:
+    from mocap.studio import Studio  # type: ignore[attr-defined]
+
+    st = Studio(cameras=6, motion=motion, seed=seed, frames=frames)
+    train = Studio(cameras=6, motion="wave", seed=seed, frames=60)
+    views = [train.render(c, f) for c in range(len(train.cameras)) for f in (5, 35)]
+    skin = SkinModel.fit([v.bgr for v in views], [v.skin_mask for v in views])
+    rows: list[np.ndarray] = []
+    times: list[float] = []
+    rng = np.random.default_rng([seed, 99])
+    for c in range(len(st.cameras)):
+        noise = float(np.sqrt(3.0) * max(st.looks[c].noise_sigma, 1.0))
+        tracker = Tracker(skin, BackgroundModel(st.background(c), noise=noise))
+        prev: np.ndarray | None = None
+        prev2: np.ndarray | None = None
+        for f in range(frames):
+            view = st.render(c, f)
+            gt = st.ground_truth(f)
+            pred: np.ndarray | None = None
+            vis: np.ndarray | None = None
+            if mode == "feedback":
+                vis = gt.visible[c]
+                if prev is not None:
+                    pred = prev if prev2 is None else 2 * prev - prev2
+                    if pred_noise > 0:
+                        pred = pred + rng.normal(0.0, pred_noise, pred.shape)
+            t0 = time.perf_counter()
+            obs = tracker.update(view.yuyv, pred, vis)
+            times.append((time.perf_counter() - t0) * 1e3)
+            prev2, prev = prev, gt.uv[c]
+            err = np.linalg.norm(obs.positions - gt.uv[c], axis=1)
+            rows.append(np.where(gt.visible[c], err, -1.0))  # -1: not visible, not counted
+    return np.array(rows), times
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    ap.add_argument("--frames", type=int, default=90)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--mode", choices=("feedback", "self"), default="feedback")
+    ap.add_argument("--motions", default="all", help="comma list, default all scripts")
+    ap.add_argument("--pred-noise", type=float, default=0.0,
+                    help="Gaussian noise (px, per coordinate) added to the feedback predictions")
+    ap.add_argument("--json", type=Path, default=Path("runs/accuracy/track2d.json"))
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+    from mocap.studio import MOTIONS  # type: ignore[attr-defined]
+
+    motions = list(MOTIONS) if args.motions == "all" else args.motions.split(",")
+    report: dict[str, Any] = {"frames": args.frames, "seed": args.seed, "mode": args.mode,
+                              "pred_noise_px": args.pred_noise, "cameras": 6, "motions": {}}
+    pooled: list[np.ndarray] = []
+    all_times: list[float] = []
+    header = f"{'motion':8s} {'point':11s} {'n':>6s} {'median':>7s} {'p95':>7s} {'det%':>6s} {'<=4px%':>7s}"
+    print(f"track2d accuracy vs studio ground truth: {args.frames} frames x 6 cameras, "
+          f"seed {args.seed}, mode {args.mode}, prediction noise {args.pred_noise} px")
+    print(header)
+    for motion in motions:
+        rows, times = run_motion(motion, args.frames, args.seed, args.mode, args.pred_noise)
+        pooled.append(rows)
+        all_times += times
+        entry: dict[str, Any] = {}
+        for i, name in enumerate([*POINT_NAMES, "all"]):
+            err = rows[rows[:, i] >= 0, i] if name != "all" else rows[rows >= 0]
+            s = _stats(err)
+            entry[name] = s
+            if s.get("n"):
+                print(f"{motion:8s} {name:11s} {s['n']:6d} {s['median_px']:7.2f} "
+                      f"{s['p95_px']:7.2f} {100 * s['detection_rate']:6.1f} "
+                      f"{100 * s['within_4px']:7.1f}")
+        entry["update_ms_median"] = float(np.median(times))
+        report["motions"][motion] = entry
+    rows = np.concatenate(pooled)
+    overall = {name: _stats(rows[rows[:, i] >= 0, i]) for i, name in enumerate(POINT_NAMES)}
+    overall["all"] = _stats(rows[rows >= 0])
+    report["overall"] = overall
+    report["update_ms_median"] = float(np.median(all_times))
+    for name in [*POINT_NAMES, "all"]:
+        s = overall[name]
+        print(f"{'ALL':8s} {name:11s} {s['n']:6d} {s['median_px']:7.2f} {s['p95_px']:7.2f} "
+              f"{100 * s['detection_rate']:6.1f} {100 * s['within_4px']:7.1f}")
+    a = overall["all"]
+    print(f"targets: median {a['median_px']:.2f} <= 1.5 px "
+          f"[{'ok' if a['median_px'] <= 1.5 else 'MISS'}], p95 {a['p95_px']:.2f} <= 4 px "
+          f"[{'ok' if a['p95_px'] <= 4 else 'MISS'}], detection "
+          f"{100 * a['detection_rate']:.1f}% >= 98% [{'ok' if a['detection_rate'] >= 0.98 else 'MISS'}]; "
+          f"update {report['update_ms_median']:.2f} ms median (shared machine)")
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(report, indent=2))
+    print(f"saved {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

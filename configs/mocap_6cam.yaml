@@ -1,0 +1,59 @@
+# yaml-language-server: $schema=connection.schema.json
+# Real-time markerless motion capture on six cameras (paper Fig. 15, issue 10):
+#
+#   PC 0  rpv.sync        vertical-sync clock: sends the FSS to the camera PCs
+#   PC 1-6 mocap.capture  one camera each: capture 320x240 YUV422 (the built-in synthetic
+#                         studio, or a recorded session), 2-D blob tracking
+#   PC 7  mocap.integrate 3-D per point, viewpoint selection, filter, IK, occlusion
+#                         prediction; writes the run folder (points, BVH, mosaic, report)
+#
+# Predicted 3-D points and per-camera predicted visibility go back from PC 7 to the camera
+# PCs as async data, for the next frame's initial labelling and occlusion test.
+#
+# To replay a recorded session folder (mocap synth -o DIR, or your own footage in that
+# layout) instead of the studio, change ONE line below: `session: null` -> `session: DIR`.
+#
+#   rpv-sim configs/mocap_6cam.yaml
+cluster:
+  name: mocap6
+  frame_rate: 30
+  sync: 0
+  frames: 900
+  error_mode: data_missing
+nodes:
+  0: {keyword: rpv.sync}
+  1: &camera
+    keyword: mocap.nodes:capture   # registered as mocap.capture
+    # The camera index (1-based) is the PC number unless `camera:` is given.
+    args: &studio
+      session: null        # a session folder replaces the synthetic studio
+      cameras: 6           # studio rig size
+      motion: turn         # studio motion: wave, walk, turn, cross, reach
+      seed: 0
+    outputs:
+      # per point: u, v (px), visible, occluded, confidence, area (px)
+      blobs: {shape: [6, 6], dtype: float32}
+      image: {shape: [240, 320, 2], dtype: uint8}   # the YUV422 frame, for the mosaic
+    async_inputs:
+      predicted: {from: 7.predicted}     # (6, 3) predicted world points, metres
+      visibility: {from: 7.visibility}   # (cameras, 6) predicted visible, 0/1
+  2: *camera
+  3: *camera
+  4: *camera
+  5: *camera
+  6: *camera
+  7:
+    keyword: mocap.nodes:integrate   # registered as mocap.integrate
+    min_sources: 2          # 3-D needs two views: go on with the cameras that arrived
+    args:
+      <<: *studio
+      out: runs/mocap_6cam  # the run folder (also named in the node summary and on stderr)
+      mosaic: true
+      mosaic_every: 3       # every 3rd frame (~9 ms each, on a worker thread), played at 10 fps
+      figure: lines         # the fitted figure as lines (capsules cost ~7x more to draw)
+    inputs:
+      blobs: {from: [1.blobs, 2.blobs, 3.blobs, 4.blobs, 5.blobs, 6.blobs]}
+      images: {from: [1.image, 2.image, 3.image, 4.image, 5.image, 6.image]}
+    outputs:
+      predicted: {shape: [6, 3], dtype: float32, async: true}
+      visibility: {shape: [6, 6], dtype: uint8, async: true}

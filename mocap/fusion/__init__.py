@@ -1,0 +1,44 @@
+"""Multi-view integration: viewpoint selection, 3-D points with fallbacks, occlusion prediction.
+
+Pure functions on numpy arrays and :mod:`mocap.geometry` cameras (paper 3.3.4, 3.3.5, 3.5.2):
+
+- :func:`select_pair` -- the adjacent camera pair that sees the subject most frontally, judged
+  from the feet vector seen from above (paper Fig. 16).
+- :func:`fuse_points` -- each point from every camera that sees it (N-view DLT), falling back
+  to the selected pair (eq. 5), then to the prediction, with a per-point :class:`Method` flag.
+- :func:`fix_left_right` -- make the trackers' left/right labels consistent across cameras
+  before triangulating (run by :func:`fuse_points`).
+- :func:`predict_views` -- reproject the predicted 3-D blobs (spheres) with a Z-buffer: per
+  camera predicted 2-D positions and visibility for the trackers' next frame.
+"""
+
+from __future__ import annotations
+
+from mocap.fusion._fuse import FusedPoints, Method, fuse_points
+from mocap.fusion._labels import LEFT_RIGHT_PAIRS, LabelFix, fix_left_right
+from mocap.fusion._occlusion import (
+    DEFAULT_BLOB_RADII,
+    Occluders,
+    PredictedViews,
+    body_occluders,
+    predict_views,
+)
+from mocap.fusion._viewpoint import PairChoice, camera_ring, feet_camera_angles, select_pair
+
+__all__ = [
+    "DEFAULT_BLOB_RADII",
+    "FusedPoints",
+    "LEFT_RIGHT_PAIRS",
+    "LabelFix",
+    "Method",
+    "Occluders",
+    "PairChoice",
+    "PredictedViews",
+    "body_occluders",
+    "camera_ring",
+    "feet_camera_angles",
+    "fix_left_right",
+    "fuse_points",
+    "predict_views",
+    "select_pair",
+]

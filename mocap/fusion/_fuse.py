@@ -1,0 +1,216 @@
+"""3-D position of each tracked point from the cameras that see it (paper 3.3.4, beyond it).
+
+First the left/right labels of hands and feet are made consistent across the cameras
+(:func:`mocap.fusion.fix_left_right`). Then per point, in order of preference:
+
+1. **N-view**: every camera whose tracker reports the point visible (and not occluded) takes
+   part in a linear least-squares (DLT) triangulation; a view whose reprojection error is far
+   off is dropped and the point re-triangulated, as long as two views remain. Accepted when
+   the worst remaining view reprojects within ``max_reprojection_px``.
+2. **Pair**: the paper's method -- the selected frontal camera pair (:func:`select_pair`), the
+   point on ray 1 nearest ray 2 (eq. 5). Accepted when both cameras of the pair see the point
+   and the rays pass within ``max_ray_gap`` metres of each other.
+3. **Predicted**: the filter's prediction for this frame, when given.
+4. Otherwise NaN.
+
+The per-point :class:`Method` flag records which was used. ``mode="pair"`` skips step 1,
+which is the paper's system exactly.
+
+Conventions: world metres, image pixels (OpenCV), NaN = not observed.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from mocap.fusion._labels import LEFT_RIGHT_PAIRS, fix_left_right
+from mocap.geometry import CameraGroup
+from mocap.geometry.triangulation import triangulate_pair, triangulate_views
+
+__all__ = ["FusedPoints", "Method", "fuse_points"]
+
+
+class Method(enum.IntEnum):
+    """How a point's 3-D position was obtained (stored per point as a small int)."""
+
+    NONE = 0
+    """Not seen and no prediction: the position is NaN."""
+    PREDICTED = 1
+    """Not triangulated this frame; the filter's prediction stands in."""
+    PAIR = 2
+    """Eq. 5 on the selected frontal camera pair."""
+    NVIEW = 3
+    """DLT over every camera that saw the point (two or more)."""
+
+
+@dataclass(frozen=True, slots=True)
+class FusedPoints:
+    """One frame's 3-D points and how each was obtained.
+
+    Attributes:
+        points: ``(P, 3)`` world metres; NaN where ``method == NONE``.
+        method: ``(P,)`` int8 :class:`Method` values.
+        n_views: ``(P,)`` number of cameras whose 2-D position went into the point (0 for
+            predicted points).
+        used: ``(C, P)`` bool, which cameras' 2-D positions were used.
+        error_px: ``(P,)`` worst reprojection error of the used views in pixels (NaN when
+            not triangulated).
+        ray_gap: ``(P,)`` distance between the two rays in metres for ``PAIR`` points, NaN
+            otherwise.
+        pair: the camera pair offered for the eq. 5 fallback.
+        swapped: ``(C, 2)`` bool, cameras whose hand (column 0) or foot (column 1) labels
+            were exchanged to make them consistent (:func:`fix_left_right`).
+        uv: ``(C, P, 2)`` the observations as used, i.e. after relabelling (pixels).
+    """
+
+    points: NDArray[np.float64]
+    method: NDArray[np.int8]
+    n_views: NDArray[np.int64]
+    used: NDArray[np.bool_]
+    error_px: NDArray[np.float64]
+    ray_gap: NDArray[np.float64]
+    pair: tuple[int, int]
+    swapped: NDArray[np.bool_]
+    uv: NDArray[np.float64]
+
+
+def fuse_points(
+    cameras: Sequence[Any],
+    uv: ArrayLike,
+    seen: ArrayLike | None = None,
+    *,
+    pair: tuple[int, int] = (0, 1),
+    predicted: ArrayLike | None = None,
+    mode: Literal["nview", "pair"] = "nview",
+    max_reprojection_px: float = 4.0,
+    max_ray_gap: float = 0.05,
+    fix_labels: bool = True,
+) -> FusedPoints:
+    """Reconstruct each point from the cameras that see it, with fallbacks (module docstring).
+
+    Args:
+        cameras: the C calibrated cameras (``mocap.geometry.Camera``).
+        uv: ``(C, P, 2)`` tracked 2-D positions in pixels; NaN where not observed.
+        seen: ``(C, P)`` bool, which observations may be used (e.g. tracker says visible and
+            not occluded); default: every finite ``uv``. A camera that sent nothing this frame
+            is simply all False / all NaN.
+        pair: the selected camera pair for the eq. 5 fallback (indices into ``cameras``).
+        predicted: ``(P, 3)`` prediction for this frame, used where nothing better exists.
+        mode: ``"nview"`` (default) or ``"pair"`` (the paper: the selected pair only).
+        max_reprojection_px: N-view acceptance threshold on the worst used view.
+        max_ray_gap: eq. 5 acceptance threshold on the distance between the two rays (m).
+        fix_labels: first make the left/right labels of hands and feet consistent across
+            cameras (:func:`mocap.fusion.fix_left_right`; needs 6 points).
+
+    Returns:
+        :class:`FusedPoints`.
+    """
+    obs = np.asarray(uv, dtype=np.float64)
+    c = len(cameras)
+    if obs.ndim != 3 or obs.shape[0] != c or obs.shape[2] != 2:
+        raise ValueError(f"uv: expected shape ({c}, P, 2) for {c} cameras, got {obs.shape}")
+    p = obs.shape[1]
+    finite = np.asarray(np.isfinite(obs).all(axis=2), dtype=bool)
+    ok: NDArray[np.bool_]
+    if seen is None:
+        ok = finite
+    else:
+        s = np.asarray(seen, dtype=bool)
+        if s.shape != (c, p):
+            raise ValueError(f"seen: expected shape ({c}, {p}), got {s.shape}")
+        ok = np.logical_and(s, finite)
+    pred: NDArray[np.float64] | None = None
+    if predicted is not None:
+        pred = np.asarray(predicted, dtype=np.float64)
+        if pred.shape != (p, 3):
+            raise ValueError(f"predicted: expected shape ({p}, 3), got {pred.shape}")
+    i, j = pair
+    if not (0 <= i < c and 0 <= j < c and i != j):
+        raise ValueError(f"pair: expected two different camera indices below {c}, got {pair}")
+    if mode not in ("nview", "pair"):
+        raise ValueError(f"mode: expected 'nview' or 'pair', got {mode!r}")
+
+    points = np.full((p, 3), np.nan)
+    method = np.zeros(p, dtype=np.int8)
+    n_views = np.zeros(p, dtype=np.int64)
+    used = np.zeros((c, p), dtype=bool)
+    error_px = np.full(p, np.nan)
+    ray_gap = np.full(p, np.nan)
+    todo = np.ones(p, dtype=bool)
+    group = cameras if isinstance(cameras, CameraGroup) else CameraGroup(cameras)
+    swapped = np.zeros((c, len(LEFT_RIGHT_PAIRS)), dtype=bool)
+    if fix_labels and p == 6:
+        fixed = fix_left_right(group, obs, ok, predicted=pred)
+        obs, ok, swapped = fixed.uv, fixed.ok, fixed.swapped
+    if mode == "nview":
+        X, views, worst = _nview(group, obs, ok, max_reprojection_px)
+        accepted = np.isfinite(X).all(axis=1)
+        points[accepted] = X[accepted]
+        used[:, accepted] = views[:, accepted]
+        n_views[accepted] = views[:, accepted].sum(axis=0)
+        error_px[accepted] = worst[accepted]
+        method[accepted] = Method.NVIEW
+        todo &= ~accepted
+    both = todo & ok[i] & ok[j]
+    if both.any():
+        k = np.flatnonzero(both)
+        rp = triangulate_pair(cameras[i], cameras[j], obs[i, k], obs[j, k])
+        good = rp.ok & (rp.distance <= max_ray_gap)
+        k = k[good]
+        points[k], ray_gap[k] = rp.points[good], rp.distance[good]
+        used[i, k] = used[j, k] = True
+        n_views[k] = 2
+        e_i = np.linalg.norm(cameras[i].project(points[k]) - obs[i, k], axis=1)
+        e_j = np.linalg.norm(cameras[j].project(points[k]) - obs[j, k], axis=1)
+        error_px[k] = np.maximum(e_i, e_j)
+        method[k] = Method.PAIR
+        todo[k] = False
+    if pred is not None:
+        fill = todo & np.isfinite(pred).all(axis=1)
+        points[fill] = pred[fill]
+        method[fill] = Method.PREDICTED
+    return FusedPoints(points, method, n_views, used, error_px, ray_gap, (i, j), swapped, obs)
+
+
+def _nview(
+    group: CameraGroup,
+    obs: NDArray[np.float64],
+    ok: NDArray[np.bool_],
+    max_error: float,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]]:
+    """N-view DLT per point over the views in ``ok`` (C, P), dropping each point's worst view
+    while its error is over ``max_error`` and more than two views remain.
+
+    Returns ``(points (P, 3), views used (C, P), worst error (P,))``; a point never accepted
+    is NaN with no views.
+    """
+    c, p = ok.shape
+    use = ok.copy()
+    points = np.full((p, 3), np.nan)
+    worst = np.full(p, np.nan)
+    pending = use.sum(axis=0) >= 2
+    for _ in range(c - 1):
+        if not pending.any():
+            break
+        cols = np.flatnonzero(pending)
+        masked = np.where(use[:, cols, None], obs[:, cols], np.nan)
+        tri = triangulate_views(group, masked)
+        err = np.where(tri.used, tri.errors, -np.inf)
+        worst_view = np.argmax(err, axis=0)
+        worst_err = err[worst_view, np.arange(len(cols))]
+        finite = np.isfinite(tri.points).all(axis=1)
+        accept = finite & (worst_err <= max_error)
+        points[cols[accept]] = tri.points[accept]
+        worst[cols[accept]] = worst_err[accept]
+        # Drop the worst view of the rejected points that still have three or more views.
+        retry = ~accept & (use[:, cols].sum(axis=0) > 2)
+        use[worst_view[retry], cols[retry]] = False
+        pending[cols[~retry]] = False
+    use[:, ~np.isfinite(points).all(axis=1)] = False
+    return points, use, worst

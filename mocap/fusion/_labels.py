@@ -1,0 +1,270 @@
+"""Left/right label consistency across cameras, before triangulation.
+
+A 2-D tracker cannot always tell a left hand (or foot) from the right one: without a
+prediction it has to assume the subject faces the camera, which is wrong for every camera
+behind the subject, and a prediction that drifted can swap them too. Triangulating a
+swapped view drags both points of the pair towards the middle. So, for each left/right pair
+of points, before triangulation:
+
+1. Cameras that see **both** points: every combination of "swap or keep" per camera (the
+   first such camera is the reference, so 2^(n-1) combinations, at most 128 for 8 cameras)
+   is triangulated by DLT, and the combination with the smallest total reprojection error
+   wins if it clearly beats the labels as given (half the squared error, and 16 px^2 per
+   camera less). This makes the labels consistent *with each other*.
+2. The labelling as a whole may still be mirrored (left for right in every camera), and
+   the trackers' rule for unpredicted blobs ("facing the camera, the left one is on the
+   image's right") cannot say which: mirroring the labels *and* turning the subject round
+   explains the same images. With a prediction, the orientation closer to the predicted
+   points wins. Without one, a body cue: the feet (the centres of the feet) lie ahead of
+   the torso, so the facing direction ``up x (right_foot - left_foot)`` must point from the
+   torso towards them; the left hand is on the left foot's side. Where a cue is too weak
+   (under 3 cm; hands within 0.01 m^2), the cameras' majority decides. Cameras that all
+   agree are not overruled. Optionally (``overrule_hands``), hands clearly on the wrong
+   sides (the hands' left-right vector against the feet's, product beyond 0.04 m^2, e.g.
+   0.4 m by 0.1 m) are relabelled even against the prediction, which undoes a swap picked
+   up while the hands crossed in front of the body once they are apart again.
+3. Cameras that see only **one** of the two points: the observation is relabelled when it
+   reprojects much closer to the other point of the pair.
+
+All vectorised through :func:`mocap.geometry.triangulation.triangulate_views`.
+Conventions: pixels (OpenCV), metres, NaN = not observed.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mocap.geometry import CameraGroup
+from mocap.geometry.triangulation import triangulate_views
+
+__all__ = ["LEFT_RIGHT_PAIRS", "LabelFix", "fix_left_right"]
+
+# (left, right) point indices in POINT_NAMES order: hands, feet.
+LEFT_RIGHT_PAIRS: tuple[tuple[int, int], ...] = ((2, 3), (4, 5))
+
+# Most cameras whose swap combinations are enumerated; more are left as labelled.
+_MAX_CAMERAS = 8
+# Least gain in summed squared reprojection error (px^2 per camera) that justifies a relabel.
+_MIN_GAIN_PX2 = 16.0
+
+
+@dataclass(frozen=True, slots=True)
+class LabelFix:
+    """Observations with consistent left/right labels.
+
+    Attributes:
+        uv: ``(C, P, 2)`` the observations, relabelled.
+        ok: ``(C, P)`` the usable-observation mask, relabelled along with ``uv``.
+        swapped: ``(C, len(pairs))`` bool, which cameras had a pair's labels exchanged.
+    """
+
+    uv: NDArray[np.float64]
+    ok: NDArray[np.bool_]
+    swapped: NDArray[np.bool_]
+
+
+def fix_left_right(
+    group: CameraGroup,
+    uv: NDArray[np.float64],
+    ok: NDArray[np.bool_],
+    *,
+    predicted: NDArray[np.float64] | None = None,
+    relabel_px: float = 10.0,
+    overrule_hands: bool = False,
+) -> LabelFix:
+    """Make the left/right labels of hands and feet consistent across cameras (module
+    docstring). Points are in ``POINT_NAMES`` order (P = 6).
+
+    Args:
+        group: the C cameras.
+        uv: ``(C, 6, 2)`` observations in pixels, NaN = not observed.
+        ok: ``(C, 6)`` which observations are usable.
+        predicted: ``(6, 3)`` predicted points (metres) to orient the labelling; NaN rows
+            unknown.
+        relabel_px: a one-sided observation is relabelled only when it lies at least this
+            much closer (pixels) to the other point's reprojection.
+        overrule_hands: let the hands' body cue overrule the prediction (module docstring,
+            step 2). Off by default. Measured on the studio (6 cameras, all motions): it
+            helped the ``cross`` motion only while occlusion prediction ignored the body
+            (hands median 113 -> 22 mm); with the figure as occluders (the pipeline's
+            default) ``cross`` is 12-14 mm without it and 24-27 mm with it, and because it
+            leans on the feet's labels, which the 2-D trackers get wrong at times, pooled
+            hands p95 goes from 23-35 mm to ~640 mm.
+
+    Returns:
+        :class:`LabelFix` (copies; the inputs are not modified).
+    """
+    out_uv = np.array(uv, dtype=np.float64, copy=True)
+    out_ok = np.array(ok, dtype=bool, copy=True)
+    c = out_uv.shape[0]
+    swapped = np.zeros((c, len(LEFT_RIGHT_PAIRS)), dtype=bool)
+    torso = _torso(group, out_uv, out_ok, predicted)
+    feet: NDArray[np.float64] | None = None
+    # Feet first: their orientation cue needs only the torso; the hands' needs the feet.
+    for q in (1, 0):
+        a, b = LEFT_RIGHT_PAIRS[q]
+        prior = None
+        if predicted is not None and np.isfinite(predicted[[a, b]]).all():
+            prior = np.asarray(predicted[[a, b]], dtype=np.float64)
+        if q == 1:
+            evidence = _feet_evidence(torso)
+        else:
+            evidence = _hands_evidence(feet)
+        both = np.flatnonzero(out_ok[:, a] & out_ok[:, b])[:_MAX_CAMERAS]
+        points: NDArray[np.float64] | None = prior
+        if len(both) >= 2:
+            flips, found = _best_combination(group, out_uv, both, a, b)
+            weak = _FEET_FORWARD_MIN if q == 1 else _HANDS_AGREE_MIN
+            strong = _HANDS_OVERRULE if (q == 0 and overrule_hands) else None
+            flips, mirrored = _orient(flips, found, prior, evidence, weak, strong)
+            points = found[::-1].copy() if mirrored else found
+            for cam, flip in zip(both, flips, strict=True):
+                if flip:
+                    _swap(out_uv, out_ok, int(cam), a, b)
+                    swapped[cam, q] = True
+        if points is None or not np.isfinite(points).all():
+            continue
+        if q == 1:
+            feet = points
+        one = np.flatnonzero(out_ok[:, a] ^ out_ok[:, b])
+        for cam in one:
+            k = a if out_ok[cam, a] else b
+            other = b if k == a else a
+            proj = group[int(cam)].project(points)
+            mine = float(np.linalg.norm(proj[0 if k == a else 1] - out_uv[cam, k]))
+            theirs = float(np.linalg.norm(proj[1 if k == a else 0] - out_uv[cam, k]))
+            if theirs + relabel_px < mine:
+                out_uv[cam, other] = out_uv[cam, k]
+                out_uv[cam, k] = np.nan
+                out_ok[cam, other], out_ok[cam, k] = True, False
+                swapped[cam, q] = True
+    return LabelFix(out_uv, out_ok, swapped)
+
+
+# Evidence of a (left, right) labelling: positive = as labelled, negative = mirrored; None
+# when the cue is not available. Under the weak threshold it does not decide; beyond the
+# strong one (hands only) it overrules even the prediction.
+_Evidence = Callable[[NDArray[np.float64]], float] | None
+_FEET_FORWARD_MIN = 0.03  # metres
+_HANDS_AGREE_MIN = 0.01  # square metres
+# Hands >= ~0.3 m apart on the opposite sides to the feet: after hands crossed in front of
+# the body the trackers (and so the prediction) can carry swapped labels; this recovers.
+_HANDS_OVERRULE = 0.04  # square metres
+
+
+def _torso(
+    group: CameraGroup,
+    uv: NDArray[np.float64],
+    ok: NDArray[np.bool_],
+    predicted: NDArray[np.float64] | None,
+) -> NDArray[np.float64] | None:
+    if predicted is not None and np.isfinite(predicted[0]).all():
+        return np.asarray(predicted[0], dtype=np.float64)
+    if ok[:, 0].sum() < 2:
+        return None
+    tri = triangulate_views(group, np.where(ok[:, :1, None], uv[:, :1], np.nan))
+    point = tri.points[0]
+    return point if np.isfinite(point).all() else None
+
+
+def _feet_evidence(torso: NDArray[np.float64] | None) -> _Evidence:
+    """The foot points (centres of the feet) lie ahead of the torso's vertical axis: the
+    facing direction ``up x (right - left)`` should point from the torso to the feet."""
+    if torso is None:
+        return None
+
+    def evidence(points: NDArray[np.float64]) -> float:
+        lateral = (points[1] - points[0])[:2]
+        norm = float(np.linalg.norm(lateral))
+        if norm < 1e-6:
+            return 0.0
+        facing = np.array([-lateral[1], lateral[0]]) / norm
+        ahead = 0.5 * (points[0] + points[1])[:2] - torso[:2]
+        return float(facing @ ahead)
+
+    return evidence
+
+
+def _hands_evidence(feet: NDArray[np.float64] | None) -> _Evidence:
+    """The left hand is on the same side of the body as the left foot (true unless the
+    arms are crossed)."""
+    if feet is None:
+        return None
+    feet_lateral = (feet[1] - feet[0])[:2]
+
+    def evidence(points: NDArray[np.float64]) -> float:
+        return float((points[1] - points[0])[:2] @ feet_lateral)
+
+    return evidence
+
+
+def _swap(uv: NDArray[np.float64], ok: NDArray[np.bool_], cam: int, a: int, b: int) -> None:
+    uv[cam, [a, b]] = uv[cam, [b, a]]
+    ok[cam, [a, b]] = ok[cam, [b, a]]
+
+
+def _best_combination(
+    group: CameraGroup, uv: NDArray[np.float64], cams: NDArray[np.int64], a: int, b: int
+) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+    """The swap-or-keep combination over ``cams`` (first fixed) with the least total
+    reprojection error, and its two points ``(2, 3)`` (a, b)."""
+    n = len(cams)
+    combos = np.array(list(itertools.product((False, True), repeat=n - 1)), dtype=bool)
+    combos = np.hstack([np.zeros((len(combos), 1), dtype=bool), combos])  # (H, n)
+    h = len(combos)
+    c = uv.shape[0]
+    obs = np.full((c, 2 * h, 2), np.nan)
+    for j, cam in enumerate(cams):
+        ua, ub = uv[cam, a], uv[cam, b]
+        flip = combos[:, j][:, None]
+        obs[cam, :h] = np.where(flip, ub, ua)
+        obs[cam, h:] = np.where(flip, ua, ub)
+    tri = triangulate_views(group, obs)
+    err = np.where(tri.used, tri.errors, 0.0) ** 2
+    cost = err[:, :h].sum(axis=0) + err[:, h:].sum(axis=0)
+    cost = np.where(np.isfinite(tri.points[:h]).all(axis=1)
+                    & np.isfinite(tri.points[h:]).all(axis=1), cost, np.inf)
+    best = int(np.argmin(cost))
+    # Row 0 is "keep every label". Relabel only for a clear gain: two views always explain
+    # either labelling nearly as well (only the epipolar constraint tells them apart), and
+    # noise must not flip labels that were right.
+    if not (cost[best] < 0.5 * cost[0] and cost[0] - cost[best] > _MIN_GAIN_PX2 * n):
+        best = 0
+    return combos[best], np.stack([tri.points[best], tri.points[h + best]])
+
+
+def _orient(
+    flips: NDArray[np.bool_],
+    points: NDArray[np.float64],
+    prior: NDArray[np.float64] | None,
+    evidence: _Evidence,
+    weak: float,
+    strong: float | None,
+) -> tuple[NDArray[np.bool_], bool]:
+    """Choose between ``flips`` and its mirror (every camera swapped the other way).
+
+    ``points`` (2, 3) are (left, right) under ``flips``. In order: the body cue when it is
+    beyond ``strong``; closeness to ``prior`` (the predicted pair); if the cameras all
+    agree, keep; the body cue when beyond ``weak``; the cameras' majority (ties: keep).
+    Returns ``(flips per camera, mirrored)``; ``mirrored`` means the labelling's points are
+    ``points`` exchanged."""
+    mirror = ~flips
+    value = evidence(points) if evidence is not None else 0.0
+    if strong is not None and abs(value) >= strong:
+        use_mirror = value < 0.0
+    elif prior is not None:
+        keep = np.linalg.norm(points - prior, axis=1).sum()
+        swap = np.linalg.norm(points[::-1] - prior, axis=1).sum()
+        use_mirror = bool(swap < keep)
+    elif not flips.any():
+        use_mirror = False  # the cameras agree: nothing to decide
+    elif abs(value) >= weak:
+        use_mirror = value < 0.0
+    else:
+        use_mirror = int(mirror.sum()) < int(flips.sum())
+    return (mirror, True) if use_mirror else (flips, False)

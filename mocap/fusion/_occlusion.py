@@ -1,0 +1,233 @@
+"""Occlusion prediction by reprojection with a Z-buffer (paper 3.3.5, "analysis by synthesis").
+
+The predicted 3-D blobs (the six tracked points of the next frame) are modelled as spheres of
+a set radius per point. A blob is *predicted visible* in a camera when its centre falls
+inside the image and at least a set fraction of its in-image disk shows its own sphere,
+i.e. wins the depth test (the Z-buffer comparison of the paper) against every other sphere
+covering the same spot.
+
+The depth test is not run on every pixel of a full-size buffer but on a fixed pattern of
+sample points spread evenly over each blob's disk (a sunflower spiral, 32 points): the same
+per-point nearest-surface rule, vectorised over all cameras and blobs at once, with the
+visible fraction resolved to 1/32. Measured on the shared 2-core box for 6 cameras: ~0.7 ms
+with the blobs alone (a rasterised 160x120 buffer took ~3.5 ms), ~4 ms with the figure's
+56 occluder spheres; against the studio's ground-truth visibility (cross, turn, walk) the
+figure raises the recall of occlusions from ~0.1 to ~0.5 at precision ~1.0 (3 instead of 4
+spheres per part lose a third of the recall). 16 samples halve the cost with the same
+recall, but the coarser fraction let hand labels swap in the ``cross`` motion again (hands
+median 12-14 -> 100-130 mm), so 32 it is.
+The trackers use the predicted 2-D positions for the initial labelling and keep the initial
+ellipse as the boundary of a blob predicted occluded.
+
+Cameras are :class:`mocap.geometry.Camera` objects (anything with ``size``, ``K``, ``R``,
+``t`` and ``project``). World metres; image points in OpenCV pixels; depth is the camera-frame
+Z in metres.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["DEFAULT_BLOB_RADII", "Occluders", "PredictedViews", "body_occluders", "predict_views"]
+
+# Sphere radius (metres) standing in for each tracked point, in POINT_NAMES order:
+# torso, head, left_hand, right_hand, left_foot, right_foot. The torso sphere is a rough stand-in
+# for the trunk so that a hand behind the body is predicted hidden.
+DEFAULT_BLOB_RADII: tuple[float, ...] = (0.16, 0.11, 0.05, 0.05, 0.06, 0.06)
+
+# Spheres nearer than this to the camera plane (metres) are treated as behind the camera.
+_MIN_DEPTH = 0.05
+# Sample points per disk: a sunflower spiral fills the unit disk evenly.
+_SAMPLES = 32
+_GOLDEN = np.pi * (3.0 - np.sqrt(5.0))
+_K = np.arange(_SAMPLES)
+_UNIT_DISK = np.stack(
+    [np.sqrt((_K + 0.5) / _SAMPLES) * np.cos(_K * _GOLDEN),
+     np.sqrt((_K + 0.5) / _SAMPLES) * np.sin(_K * _GOLDEN)], axis=1,
+)
+
+
+@dataclass(frozen=True, slots=True)
+class Occluders:
+    """Extra spheres that can hide the blobs: the rest of the body (:func:`body_occluders`).
+
+    Attributes:
+        centers: ``(M, 3)`` world metres.
+        radii: ``(M,)`` metres.
+        owner: ``(M,)`` the tracked point whose own part the sphere belongs to (it never
+            hides that point), or -1.
+    """
+
+    centers: NDArray[np.float64]
+    radii: NDArray[np.float64]
+    owner: NDArray[np.int64]
+
+
+# Body parts that are a tracked point's own part (POINT_NAMES order).
+_OWN_PARTS = ("torso", "head", "left_hand", "right_hand", "left_foot", "right_foot")
+
+
+def body_occluders(model: Any, joints: Any, per_segment: int = 4) -> Occluders:
+    """The fitted figure as spheres: ``per_segment`` along each of the model's 14 parts
+    (capsules keep their radius; the head and torso ellipsoids taper towards their ends).
+
+    Args:
+        model: the ``mocap.body.BodyModel`` (its ``segments``).
+        joints: the figure's ``mocap.body.Joints`` (or ``(J, 3)`` positions, metres).
+        per_segment: spheres per part.
+    """
+    pos = np.asarray(getattr(joints, "positions", joints), dtype=np.float64)
+    centers, radii, owner = [], [], []
+    u = (np.arange(per_segment) + 0.5) / per_segment  # along a -> b
+    for seg in model.segments:
+        a, b = pos[seg.ia], pos[seg.ib]
+        centers.append(a[None, :] + u[:, None] * (b - a)[None, :])
+        if seg.shape == "ellipsoid":
+            radii.append(seg.radius * np.sqrt(np.maximum(1.0 - (2.0 * u - 1.0) ** 2, 0.1)))
+        else:
+            radii.append(np.full(per_segment, seg.radius))
+        k = _OWN_PARTS.index(seg.name) if seg.name in _OWN_PARTS else -1
+        owner.append(np.full(per_segment, k))
+    c = np.concatenate(centers)
+    keep = np.isfinite(c).all(axis=1)
+    return Occluders(c[keep], np.concatenate(radii)[keep], np.concatenate(owner)[keep])
+
+
+@dataclass(frozen=True, slots=True)
+class PredictedViews:
+    """What each camera is expected to see next frame.
+
+    Attributes:
+        uv: ``(C, P, 2)`` predicted image positions (pixels); NaN where the point is unknown
+            or behind the camera.
+        visible: ``(C, P)`` bool, True when the blob is predicted visible (not occluded, not
+            outside the image).
+        visible_fraction: ``(C, P)`` fraction of the blob's in-image disk that is front-most;
+            0 where the blob is outside the image or unknown.
+        radius_px: ``(C, P)`` projected sphere radius in pixels (NaN where unknown).
+        depth: ``(C, P)`` camera-frame depth of the sphere centre in metres (NaN if unknown).
+    """
+
+    uv: NDArray[np.float64]
+    visible: NDArray[np.bool_]
+    visible_fraction: NDArray[np.float64]
+    radius_px: NDArray[np.float64]
+    depth: NDArray[np.float64]
+
+
+def predict_views(
+    cameras: Sequence[Any],
+    points: ArrayLike,
+    radii: ArrayLike | float = DEFAULT_BLOB_RADII,
+    *,
+    min_visible_fraction: float = 0.5,
+    occluders: Occluders | None = None,
+) -> PredictedViews:
+    """Reproject predicted 3-D blobs into every camera with a depth test (module docstring).
+
+    Args:
+        cameras: the C cameras (``mocap.geometry.Camera``).
+        points: ``(P, 3)`` predicted world positions (metres); NaN rows are unknown.
+        radii: sphere radius per point (metres), ``(P,)`` or one value.
+        min_visible_fraction: a blob whose front-most share of its in-image disk is below this
+            is predicted occluded.
+        occluders: more spheres that can hide the blobs (e.g. the predicted figure's limbs
+            and trunk, :func:`body_occluders`); without them only the blobs hide each other.
+
+    Returns:
+        :class:`PredictedViews`.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"points: expected shape (P, 3), got {pts.shape}")
+    n = len(pts)
+    r_in = np.asarray(radii, dtype=np.float64)
+    if r_in.ndim > 1 or (r_in.ndim == 1 and r_in.shape[0] != n):
+        raise ValueError(f"radii: expected one value or shape ({n},), got {r_in.shape}")
+    radius = np.broadcast_to(r_in, (n,)).astype(np.float64)
+    if not 0.0 <= min_visible_fraction <= 1.0:
+        raise ValueError(f"min_visible_fraction: expected in [0, 1], got {min_visible_fraction}")
+    c = len(cameras)
+    known = np.asarray(np.isfinite(pts).all(axis=1), dtype=bool)
+    uv = np.full((c, n, 2), np.nan)
+    depth = np.full((c, n), np.nan)
+    focal = np.ones(c)
+    size = np.zeros((c, 2))
+    safe = np.where(known[:, None], pts, 0.0)
+    for ci, cam in enumerate(cameras):
+        R = np.asarray(cam.R, dtype=np.float64).reshape(3, 3)
+        t = np.asarray(cam.t, dtype=np.float64).reshape(3)
+        K = np.asarray(cam.K, dtype=np.float64).reshape(3, 3)
+        z = (safe @ R.T + t)[:, 2]
+        front = known & (z > _MIN_DEPTH)
+        depth[ci, front] = z[front]
+        if front.any():
+            # The camera's own model (distortion included) for the centres; the radius and
+            # the depth test use the pinhole focal length, fine for small near-centre blobs.
+            uv[ci, front] = np.asarray(cam.project(pts[front]), dtype=np.float64).reshape(-1, 2)
+        focal[ci] = 0.5 * (K[0, 0] + K[1, 1])
+        size[ci] = [float(v) for v in cam.size]
+    ok = np.isfinite(depth) & np.isfinite(uv).all(axis=2)  # (C, P)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        radius_px = np.where(ok, focal[:, None] * radius[None, :] / depth, np.nan)
+    # Every sphere of the depth test: the blobs (own = themselves), then the occluders.
+    s_uv, s_depth, s_rad, s_rad_px, s_own = uv, depth, radius, radius_px, np.arange(n)
+    if occluders is not None and len(occluders.centers):
+        o_uv, o_depth = _project_spheres(cameras, np.asarray(occluders.centers, np.float64))
+        o_rad = np.asarray(occluders.radii, dtype=np.float64)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            o_rad_px = focal[:, None] * o_rad[None, :] / o_depth
+        s_uv = np.concatenate([uv, o_uv], axis=1)
+        s_depth = np.concatenate([depth, o_depth], axis=1)
+        s_rad = np.concatenate([radius, o_rad])
+        s_rad_px = np.concatenate([radius_px, o_rad_px], axis=1)
+        s_own = np.concatenate([s_own, np.asarray(occluders.owner, dtype=np.int64)])
+    s_ok = np.isfinite(s_depth) & np.isfinite(s_uv).all(axis=2)  # (C, Q)
+    # Sample points of every blob's disk: (C, P, S, 2) pixels.
+    samples = uv[:, :, None, :] + radius_px[:, :, None, None] * _UNIT_DISK[None, None]
+    w, h = size[:, 0][:, None, None], size[:, 1][:, None, None]
+    in_image = ((samples[..., 0] >= -0.5) & (samples[..., 0] <= w - 0.5)
+                & (samples[..., 1] >= -0.5) & (samples[..., 1] <= h - 0.5))  # (C, P, S)
+    # For each sample of blob j and each sphere q: does q cover it, and how near is q there?
+    offset = samples[:, :, :, None, :] - np.nan_to_num(s_uv)[:, None, None, :, :]  # (C,P,S,Q,2)
+    dist_px = np.sqrt((offset**2).sum(axis=-1))
+    covers = (dist_px <= np.nan_to_num(s_rad_px, nan=-1.0)[:, None, None, :]) & s_ok[
+        :, None, None, :]
+    d = np.nan_to_num(s_depth)[:, None, None, :]
+    rho = dist_px * d / focal[:, None, None, None]
+    surface = d - np.sqrt(np.maximum(s_rad[None, None, None, :] ** 2 - rho**2, 0.0))
+    surface = np.where(covers, surface, np.inf)
+    winner = np.argmin(surface, axis=-1)  # (C, P, S) sphere index
+    own = s_own[winner] == np.arange(n)[None, :, None]
+    counted = in_image & ok[:, :, None]
+    total = counted.sum(axis=-1)
+    fraction = np.where(total > 0, (own & counted).sum(axis=-1) / np.maximum(total, 1), 0.0)
+    centre_inside = ok & (uv[..., 0] >= -0.5) & (uv[..., 0] <= size[:, None, 0] - 0.5) & (
+        uv[..., 1] >= -0.5) & (uv[..., 1] <= size[:, None, 1] - 0.5)
+    visible = centre_inside & (fraction >= min_visible_fraction) & (fraction > 0)
+    return PredictedViews(uv, np.asarray(visible, dtype=bool), fraction, radius_px, depth)
+
+
+def _project_spheres(
+    cameras: Sequence[Any], centers: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Pinhole projections ``(C, M, 2)`` and depths ``(C, M)`` of sphere centres (NaN when
+    behind a camera); distortion is ignored for occluders."""
+    c, m = len(cameras), len(centers)
+    uv = np.full((c, m, 2), np.nan)
+    depth = np.full((c, m), np.nan)
+    for ci, cam in enumerate(cameras):
+        R = np.asarray(cam.R, dtype=np.float64).reshape(3, 3)
+        t = np.asarray(cam.t, dtype=np.float64).reshape(3)
+        K = np.asarray(cam.K, dtype=np.float64).reshape(3, 3)
+        xc = centers @ R.T + t
+        front = xc[:, 2] > _MIN_DEPTH
+        pix = xc[front] @ K.T
+        uv[ci, front] = pix[:, :2] / pix[:, 2:3]
+        depth[ci, front] = xc[front, 2]
+    return uv, depth

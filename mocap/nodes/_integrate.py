@@ -1,0 +1,282 @@
+"""Integration-side node tasks: ``mocap.integrate`` (3-D, viewpoint selection, filter, IK,
+occlusion prediction; and the run folder) and ``mocap.output`` (the run folder's point files
+on a node of its own).
+
+``mocap.integrate`` arguments: the input block of :mod:`mocap.nodes._camera` (``session`` or
+``cameras``/``motion``/``seed``/``frames``: it needs the same calibration, and the ground
+truth when there is one), plus ``mode`` (``nview`` | ``pair``), ``out`` (run folder; absent
+= no files), ``mosaic`` (default true, needs the ``images`` input), ``mosaic_every`` and
+``figure`` (``lines``, the default here because it is cheap enough to draw live, or
+``capsules``).
+
+Per frame it takes the gathered ``blobs`` input (one ``(6, 6)`` array per camera, None for a
+camera whose frame did not arrive: with ``min_sources`` the node goes on with those that
+did), runs :meth:`mocap.pipeline.Integrator.integrate`, sends the prediction for the next
+frame back to the cameras (async ``predicted`` (6, 3) and ``visibility`` (C, 6)), writes
+``pose`` (6, 8) when it has that output, and records the frame for the run folder with its
+capture-to-pose latency (from the frame's capture timestamp, CLOCK_MONOTONIC).
+
+``mocap.output``: input ``pose`` from an integration node; arguments ``out`` and the input
+block (for the camera names and ground truth); writes ``points3d.json``/``.csv`` and the
+report (no mosaic: it has no images).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mocap.fusion import Method
+from mocap.nodes._camera import open_run_input
+from mocap.nodes._layout import decode_blobs, encode_pose
+from mocap.pipeline import FrameResult, Integrator, RunInput
+
+__all__ = [
+    "IntegrateState",
+    "integrate_post",
+    "integrate_pre",
+    "integrate_user",
+    "output_post",
+    "output_pre",
+    "output_user",
+]
+
+
+@dataclass
+class IntegrateState:
+    """The integration node's state between frames."""
+
+    source: RunInput
+    integrator: Integrator
+    cameras: list[Any]
+    run: Any = None
+    mosaic: bool = False
+    mosaic_every: int = 1
+    expected: int = 0
+    node: Any = None
+    latencies: list[float] = field(default_factory=list)
+    absent: list[int] = field(default_factory=list)
+    results: list[FrameResult] = field(default_factory=list)
+    started: float | None = None
+
+
+def integrate_pre(args: dict[str, Any]) -> IntegrateState:
+    """Open the calibration (and ground truth) and the integrator; prepare the run folder."""
+    from mocap.report import RunFolder
+
+    source = open_run_input(args)
+    pipe = source.pipeline
+    mode = str(args.get("mode", "nview"))
+    if mode not in ("nview", "pair"):
+        raise ValueError(f"mode: expected 'nview' or 'pair', got {mode!r}")
+    fps = float(args.get("_frame_rate") or source.fps)
+    integrator = Integrator(pipe.cameras, fps=fps, model=pipe.integrator.model,
+                            mode=mode)  # type: ignore[arg-type]
+    state = IntegrateState(source=source, integrator=integrator, cameras=list(pipe.cameras))
+    _warm_up(state)
+    state.absent = [0] * len(state.cameras)
+    state.expected = int(args.get("_frames") or 0)
+    state.node = args.get("_node")
+    out = args.get("out")
+    if out:
+        state.mosaic = bool(args.get("mosaic", True))
+        state.mosaic_every = max(1, int(args.get("mosaic_every", 1)))
+        state.run = RunFolder(Path(out), state.cameras, fps=fps, model=integrator.model,
+                              mosaic=state.mosaic, mosaic_every=state.mosaic_every,
+                              figure=str(args.get("figure", "lines")),
+                              threaded_mosaic=True)
+    return state
+
+
+def _warm_up(state: IntegrateState) -> None:
+    """One throwaway frame through a spare integrator (IK, Z-buffer, first-call costs), so
+    the run's first frames are not late."""
+    spare = Integrator(state.cameras, fps=state.integrator.fps, model=state.integrator.model)
+    gt = state.source.ground_truth
+    if gt is None:
+        return
+    from mocap.geometry import CameraGroup
+
+    uv = CameraGroup(state.cameras).project(np.asarray(gt(0), dtype=np.float64))
+    for _ in range(2):
+        spare.integrate(0, 0.0, uv)
+        spare.predicted_views()
+
+
+def _gathered(value: Any, n: int) -> list[Any]:
+    """A gather input as one entry per camera (a single source arrives as a bare array)."""
+    if isinstance(value, tuple):
+        return list(value)
+    return [value] + [None] * (n - 1)
+
+
+def integrate_user(inputs: Any, outputs: Any, async_inputs: Any, state: IntegrateState) -> None:
+    """One frame: fuse the cameras that arrived, fit, predict, send the prediction back."""
+    if state.started is None:
+        state.started = time.monotonic()
+    c = len(state.cameras)
+    blobs = _gathered(inputs["blobs"], c)
+    uv = np.full((c, 6, 2), np.nan)
+    seen = np.zeros((c, 6), dtype=bool)
+    present = np.zeros(c, dtype=bool)
+    for k, arr in enumerate(blobs[:c]):
+        uv[k], seen[k], present[k] = decode_blobs(arr)
+        if not present[k]:
+            state.absent[k] += 1
+    frame = int(inputs.frame)
+    meta = inputs.meta.get("blobs")
+    capture = float(meta.capture_ts) if meta is not None and meta.capture_ts else 0.0
+    result = state.integrator.integrate(frame, frame / state.integrator.fps, uv, seen, present)
+    views = state.integrator.predicted_views()
+    outputs.send_async("predicted", result.predicted_next.astype(np.float32))
+    if "visibility" in _async_outputs(state):
+        outputs.send_async("visibility", views.visible.astype(np.uint8))
+    if "pose" in outputs:
+        encode_pose(result, outputs["pose"])
+    if capture:
+        state.latencies.append(time.monotonic() - capture)
+    state.results.append(result)
+    if state.run is not None:
+        images = None
+        if state.mosaic and "images" in inputs:
+            images = _gathered(inputs["images"], c)
+        state.run.add(result, images)
+
+
+def _async_outputs(state: IntegrateState) -> set[str]:
+    node = state.node
+    spec = getattr(node, "spec", None)
+    if spec is None:
+        return {"predicted", "visibility"}
+    return {name for name, o in spec.outputs.items() if o.is_async}
+
+
+def _stats(state: IntegrateState) -> Any:
+    from mocap.report import RunStats
+
+    names = [str(getattr(cam, "name", i + 1)) for i, cam in enumerate(state.cameras)]
+    drops: dict[str, dict[str, int]] = {}
+    # A camera's frames that did not arrive are not drops of this node (it went on with the
+    # others): they are reported per camera, as frames missing at integration.
+    missing = {name: n for name, n in zip(names, state.absent, strict=True)}
+    counters = getattr(state.node, "counters", None)
+    if counters is not None:
+        own = dict(counters.dropped())
+        if own:
+            drops[f"pc{state.node.pc}"] = own
+    expected = state.expected or len(state.results)
+    wall = None if state.started is None else time.monotonic() - state.started
+    return RunStats(frames_expected=expected, wall_s=wall,
+                    drops=drops, latencies_s=list(state.latencies),
+                    extra={"input": state.source.label, "mode": state.integrator.mode,
+                           "runner": "rpv cluster (mocap.integrate)",
+                           "camera_frames_missing_at_integration": missing})
+
+
+def integrate_post(state: IntegrateState) -> dict[str, Any]:
+    """Write the run folder (when ``out`` was given); report the main figures."""
+    state.source.close()
+    truth = _truth(state)
+    summary: dict[str, Any]
+    if state.run is not None:
+        summary = state.run.finish(_stats(state), truth)
+        print(f"mocap: run folder {state.run.folder}", file=sys.stderr, flush=True)
+    else:
+        from mocap.report import summarize
+
+        names = [str(getattr(cam, "name", i + 1)) for i, cam in enumerate(state.cameras)]
+        summary = summarize(state.results, fps=state.integrator.fps, camera_names=names,
+                            stats=_stats(state), ground_truth=truth)
+    return _brief(summary, state)
+
+
+def _truth(state: IntegrateState) -> dict[int, Any] | None:
+    gt = state.source.ground_truth
+    if gt is None:
+        return None
+    n = state.source.frames
+    return {r.frame: gt(r.frame % n) for r in state.results}
+
+
+def _brief(summary: dict[str, Any], state: IntegrateState) -> dict[str, Any]:
+    brief: dict[str, Any] = {
+        "frames": summary["frames"],
+        "latency_ms": summary["latency_ms"],
+        "frames_by_contributing_cameras": summary["frames_by_contributing_cameras"],
+    }
+    if state.run is not None:
+        brief["run_folder"] = str(state.run.folder)
+    err = summary.get("error_3d")
+    if err:
+        brief["error_median_mm"] = {k: v["median_mm"] for k, v in err["reconstructed"].items()}
+    return brief
+
+
+# -- mocap.output ------------------------------------------------------------------------
+@dataclass
+class OutputState:
+    """The output node's state: the frames received so far."""
+
+    source: RunInput
+    folder: Path
+    cameras: list[Any]
+    fps: float
+    results: list[FrameResult] = field(default_factory=list)
+    latencies: list[float] = field(default_factory=list)
+    expected: int = 0
+
+
+def output_pre(args: dict[str, Any]) -> OutputState:
+    """Open the input description (camera names, ground truth) and the run folder path."""
+    source = open_run_input(args)
+    out = args.get("out") or "runs/mocap_output"
+    return OutputState(source=source, folder=Path(out), cameras=list(source.pipeline.cameras),
+                       fps=float(args.get("_frame_rate") or source.fps),
+                       expected=int(args.get("_frames") or 0))
+
+
+def output_user(inputs: Any, outputs: Any, async_inputs: Any, state: OutputState) -> None:
+    """One frame: keep the integration node's pose."""
+    pose = inputs["pose"]
+    if pose is None:
+        return
+    arr = np.asarray(pose, dtype=np.float64)
+    c = len(state.cameras)
+    method = arr[:, 6].astype(np.int8)
+    frame = int(inputs.frame)
+    nan_uv = np.full((c, 6, 2), np.nan)
+    state.results.append(FrameResult(
+        frame=frame, time=frame / state.fps, points=arr[:, 0:3].copy(), method=method,
+        n_views=arr[:, 7].astype(np.int64), smoothed=arr[:, 3:6].copy(),
+        predicted_next=np.full((6, 3), np.nan), pair=(0, 1), uv_used=nan_uv,
+        uv_tracked=nan_uv.copy(), present=np.zeros(c, dtype=bool),
+    ))
+    meta = inputs.meta.get("pose")
+    if meta is not None and meta.capture_ts:
+        state.latencies.append(time.monotonic() - float(meta.capture_ts))
+
+
+def output_post(state: OutputState) -> dict[str, Any]:
+    """Write the points and the report."""
+    from mocap.report import RunFolder, RunStats
+
+    state.source.close()
+    run = RunFolder(state.folder, state.cameras, fps=state.fps, mosaic=False)
+    for r in state.results:
+        run.add(r)
+    gt = state.source.ground_truth
+    truth = None if gt is None else {
+        r.frame: gt(r.frame % state.source.frames) for r in state.results
+    }
+    stats = RunStats(frames_expected=state.expected or len(state.results),
+                     latencies_s=state.latencies,
+                     extra={"runner": "rpv cluster (mocap.output)"})
+    summary = run.finish(stats, truth)
+    print(f"mocap: run folder {state.folder}", file=sys.stderr, flush=True)
+    return {"frames": summary["frames"], "run_folder": str(state.folder),
+            "reconstructed": int(sum(bool((r.method >= Method.PAIR).any()) for r in state.results))}

@@ -1,0 +1,70 @@
+"""The arrays that travel between the motion-capture nodes (shapes fixed in the configs).
+
+``blobs`` (camera -> integration), ``(6, 6) float32``, one row per point in
+``POINT_NAMES`` order: ``u, v`` (pixels, NaN = not found), ``visible`` (0/1), ``occluded``
+(0/1, predicted occluded: position from the initial ellipse), ``confidence`` (0-1), ``area``
+(pixels).
+
+``predicted`` (integration -> cameras, async) ``(6, 3) float32``: the predicted world points
+of the next frame (metres, NaN = unknown). ``visibility`` (async) ``(C, 6) uint8``: 1 where
+point k is predicted visible in camera c (Z-buffer, :func:`mocap.fusion.predict_views`).
+
+``pose`` (integration -> output) ``(6, 8) float32``: per point ``x, y, z`` reconstructed
+(metres), ``sx, sy, sz`` smoothed (metres), ``method`` (:class:`mocap.fusion.Method`),
+``n_views``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "BLOB_COLUMNS",
+    "POSE_COLUMNS",
+    "decode_blobs",
+    "encode_blobs",
+    "encode_pose",
+]
+
+BLOB_COLUMNS = ("u", "v", "visible", "occluded", "confidence", "area")
+POSE_COLUMNS = ("x", "y", "z", "sx", "sy", "sz", "method", "n_views")
+
+
+def encode_blobs(observation: Any, out: NDArray[np.float32]) -> None:
+    """Write a tracker's ``Observation2D`` into a ``(6, 6)`` blobs buffer, in place."""
+    if out.shape != (6, len(BLOB_COLUMNS)):
+        raise ValueError(f"blobs: expected shape (6, {len(BLOB_COLUMNS)}), got {out.shape}")
+    out[:, 0:2] = np.asarray(observation.positions, dtype=np.float32)
+    out[:, 2] = np.asarray(observation.visible, dtype=np.float32)
+    out[:, 3] = np.asarray(observation.occluded, dtype=np.float32)
+    out[:, 4] = np.asarray(observation.confidence, dtype=np.float32)
+    out[:, 5] = np.asarray(observation.areas, dtype=np.float32)
+
+
+def decode_blobs(
+    blobs: NDArray[Any] | None,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], bool]:
+    """A blobs buffer as ``(uv (6, 2), usable (6,), present)``; ``None`` (the camera's frame
+    did not arrive) gives NaN, nothing usable, ``present=False``. Usable = visible, not
+    occluded, finite -- as :func:`mocap.pipeline.observation_arrays`."""
+    if blobs is None:
+        return np.full((6, 2), np.nan), np.zeros(6, dtype=bool), False
+    arr = np.asarray(blobs, dtype=np.float64)
+    if arr.shape != (6, len(BLOB_COLUMNS)):
+        raise ValueError(f"blobs: expected shape (6, {len(BLOB_COLUMNS)}), got {arr.shape}")
+    uv = arr[:, 0:2].copy()
+    usable = (arr[:, 2] > 0.5) & ~(arr[:, 3] > 0.5) & np.isfinite(uv).all(axis=1)
+    return uv, usable, True
+
+
+def encode_pose(result: Any, out: NDArray[np.float32]) -> None:
+    """Write a ``FrameResult`` into a ``(6, 8)`` pose buffer, in place."""
+    if out.shape != (6, len(POSE_COLUMNS)):
+        raise ValueError(f"pose: expected shape (6, {len(POSE_COLUMNS)}), got {out.shape}")
+    out[:, 0:3] = result.points
+    out[:, 3:6] = result.smoothed
+    out[:, 6] = result.method
+    out[:, 7] = result.n_views

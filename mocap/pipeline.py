@@ -1,0 +1,667 @@
+"""The motion capture pipeline in one process, frame by frame, without asyncio.
+
+    camera images --> per-camera Tracker (2-D blobs) --> fusion (3-D points, viewpoint pair)
+                  --> filter (smoothing, next-frame prediction) --> IK (body pose) --> results
+                        ^                                                |
+                        +---- predicted 2-D positions and visibility ----+   (paper 3.3.3, 3.3.5)
+
+Two classes split the work the way the cluster does (paper Fig. 15), so that the node tasks
+in :mod:`mocap.nodes` are thin wrappers:
+
+- :class:`Integrator` is the integration node: it takes each camera's 2-D observations of a
+  frame (or nothing, for a camera that did not arrive), reconstructs the six points
+  (:func:`mocap.fusion.fuse_points` with the frontal pair from :func:`mocap.fusion.select_pair`),
+  filters them, fits the body model, and predicts what every camera will see next frame
+  (:func:`mocap.fusion.predict_views`, with the predicted figure as occluders).
+- :class:`Pipeline` adds one :class:`mocap.track2d.Tracker` per camera in front of it; this is
+  what ``mocap run`` and the accuracy benchmark drive.
+
+Set-up helpers: :func:`make_studio`, :func:`studio_pipeline`, :func:`session_pipeline` and
+:func:`open_input` (studio or session folder, as the configs' ``args`` describe it);
+:func:`run_offline` drives a pipeline over frames and writes a run folder
+(:class:`mocap.report.RunFolder`).
+
+Measured on the studio (6 cameras, all five motions, ``scripts/bench_mocap.py``): the
+integrator costs ~10-15 ms per frame on the shared 2-core machine (fusion ~4 ms, predicted
+views with the figure as occluders ~4 ms, filter and IK well under 1 ms).
+
+Units: world metres, Z up; image pixels (OpenCV); time in seconds; NaN = not observed.
+Points are in ``mocap.body.POINT_NAMES`` order.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from mocap.fusion import (
+    DEFAULT_BLOB_RADII,
+    Method,
+    PredictedViews,
+    body_occluders,
+    fuse_points,
+    predict_views,
+    select_pair,
+)
+
+__all__ = [
+    "FrameResult",
+    "Integrator",
+    "OfflineRun",
+    "Pipeline",
+    "RunInput",
+    "observation_arrays",
+    "open_input",
+    "make_studio",
+    "run_offline",
+    "session_pipeline",
+    "studio_pipeline",
+    "train_skin",
+]
+
+N_POINTS = 6
+_LEFT_FOOT, _RIGHT_FOOT = 4, 5
+
+
+@dataclass(frozen=True, slots=True)
+class FrameResult:
+    """Everything the pipeline knows about one frame after integration.
+
+    Attributes:
+        frame: frame number (matches the cameras' frame numbers).
+        time: capture time of the frame in seconds (offline: ``frame / fps``).
+        points: ``(6, 3)`` reconstructed world positions (metres); predicted where
+            ``method == PREDICTED``; NaN where ``NONE``.
+        method: ``(6,)`` :class:`mocap.fusion.Method` per point.
+        n_views: ``(6,)`` cameras that contributed to each point.
+        smoothed: ``(6, 3)`` the filter's estimate for this frame (drives the body model).
+        predicted_next: ``(6, 3)`` the filter's prediction for the next frame.
+        pair: the frontal camera pair selected for this frame.
+        uv_used: ``(C, 6, 2)`` per camera the 2-D positions that went into the points
+            (NaN where not used).
+        uv_tracked: ``(C, 6, 2)`` per camera every tracked 2-D position (NaN = none), with
+            left/right labels as fusion corrected them.
+        present: ``(C,)`` which cameras delivered observations for this frame.
+        pose: the fitted body pose (``mocap.body`` IK result's pose), or None without a model.
+        joints: the fitted figure's joint positions (``mocap.body.Joints``), or None.
+        compute_s: seconds spent integrating this frame (tracking excluded).
+    """
+
+    frame: int
+    time: float
+    points: NDArray[np.float64]
+    method: NDArray[np.int8]
+    n_views: NDArray[np.int64]
+    smoothed: NDArray[np.float64]
+    predicted_next: NDArray[np.float64]
+    pair: tuple[int, int]
+    uv_used: NDArray[np.float64]
+    uv_tracked: NDArray[np.float64]
+    present: NDArray[np.bool_]
+    pose: Any = None
+    joints: Any = None
+    compute_s: float = 0.0
+
+    @property
+    def n_cameras(self) -> int:
+        """How many cameras delivered observations for this frame."""
+        return int(self.present.sum())
+
+    @property
+    def contributing(self) -> int:
+        """How many cameras contributed at least one point to this frame."""
+        finite = np.asarray(np.isfinite(self.uv_used).all(axis=2), dtype=bool)
+        return int(finite.any(axis=1).sum())
+
+
+@dataclass
+class _State:
+    predicted: NDArray[np.float64] = field(default_factory=lambda: np.full((N_POINTS, 3), np.nan))
+    pair: tuple[int, int] | None = None
+    pose: Any = None
+
+
+class Integrator:
+    """The integration node's per-frame work: fuse, filter, fit, predict (module docstring).
+
+    Args:
+        cameras: the C calibrated cameras (``mocap.geometry.Camera``), ``C >= 2``.
+        fps: frame rate (Hz), for the filter's time step.
+        model: a ``mocap.body.BodyModel`` to fit each frame, or None for points only.
+        mode: ``"nview"`` (every camera that sees a point) or ``"pair"`` (the paper: the
+            selected frontal pair only).
+        radii: blob sphere radii (metres) for occlusion prediction.
+        filter: the point filter (default: ``mocap.body``'s, see :func:`_default_filter`).
+        max_reprojection_px, max_ray_gap: acceptance thresholds of
+            :func:`mocap.fusion.fuse_points`.
+        ik_config: ``mocap.body.IKConfig`` (default: pan estimated from hands and feet).
+        body_occlusion: let the predicted figure hide blobs in :meth:`predicted_views`
+            (needs ``model``); False: only the blob spheres hide each other.
+    """
+
+    def __init__(
+        self,
+        cameras: Sequence[Any],
+        *,
+        fps: float = 30.0,
+        model: Any = None,
+        mode: Literal["nview", "pair"] = "nview",
+        radii: ArrayLike = DEFAULT_BLOB_RADII,
+        filter: Any = None,
+        max_reprojection_px: float = 4.0,
+        max_ray_gap: float = 0.05,
+        ik_config: Any = None,
+        body_occlusion: bool = True,
+    ) -> None:
+        if len(cameras) < 2:
+            raise ValueError(f"Integrator: need at least 2 cameras, got {len(cameras)}")
+        if fps <= 0:
+            raise ValueError(f"Integrator: fps must be > 0, got {fps}")
+        self.cameras = list(cameras)
+        self.fps = float(fps)
+        self.model = model
+        self.mode: Literal["nview", "pair"] = mode
+        self.radii = np.asarray(radii, dtype=np.float64)
+        self.filter = filter if filter is not None else _default_filter(self.fps)
+        self.max_reprojection_px = max_reprojection_px
+        self.max_ray_gap = max_ray_gap
+        if ik_config is None and model is not None:
+            from mocap import body
+
+            # Beyond the paper: estimate the body pan from hands and feet (a turning subject).
+            ik_config = body.IKConfig(estimate_pan=True)
+        self.ik_config = ik_config
+        self.body_occlusion = body_occlusion
+        self._centers = np.array([np.asarray(c.center, dtype=np.float64) for c in self.cameras])
+        self._state = _State()
+
+    @property
+    def predicted(self) -> NDArray[np.float64]:
+        """``(6, 3)`` the prediction for the next frame to integrate (NaN before any)."""
+        return self._state.predicted.copy()
+
+    def predicted_views(self) -> PredictedViews:
+        """What each camera should see next frame: 2-D positions and visibility.
+
+        The depth test (:func:`mocap.fusion.predict_views`) has the six predicted blobs and,
+        with a body model, the predicted figure (the model fitted to the predicted points,
+        :func:`mocap.fusion.body_occluders`) as occluders, so that a hand behind the trunk
+        or a foot behind the other leg is predicted hidden (analysis by synthesis, 3.3.5).
+        """
+        occluders = None
+        predicted = self._state.predicted
+        if self.model is not None and self.body_occlusion and np.isfinite(predicted).all():
+            from mocap import body
+
+            fit = body.solve_ik(self.model, predicted, self.ik_config, previous=self._state.pose)
+            occluders = body_occluders(self.model, fit.joints)
+        return predict_views(self.cameras, predicted, self.radii, occluders=occluders)
+
+    def integrate(
+        self,
+        frame: int,
+        time: float,
+        uv: ArrayLike,
+        seen: ArrayLike | None = None,
+        present: ArrayLike | None = None,
+    ) -> FrameResult:
+        """Integrate one frame's 2-D observations.
+
+        Args:
+            frame: frame number.
+            time: capture time (seconds).
+            uv: ``(C, 6, 2)`` tracked positions (pixels), NaN = not observed; a camera that
+                did not deliver this frame is all NaN.
+            seen: ``(C, 6)`` which observations may be used (tracker: visible and not
+                occluded); default every finite ``uv``.
+            present: ``(C,)`` which cameras delivered; default those with any finite ``uv``.
+
+        Returns:
+            The :class:`FrameResult`; the prediction for the next frame is updated.
+        """
+        start = _time.perf_counter()
+        obs = np.asarray(uv, dtype=np.float64)
+        c = len(self.cameras)
+        if obs.shape != (c, N_POINTS, 2):
+            raise ValueError(f"uv: expected shape ({c}, {N_POINTS}, 2), got {obs.shape}")
+        finite = np.asarray(np.isfinite(obs).all(axis=2), dtype=bool)
+        ok = finite if seen is None else np.logical_and(np.asarray(seen, dtype=bool), finite)
+        here: NDArray[np.bool_]
+        if present is None:
+            here = np.asarray(finite.any(axis=1), dtype=bool)
+        else:
+            here = np.asarray(present, dtype=bool).reshape(c)
+        ok = np.logical_and(ok, here[:, None])
+        prior = self._state.predicted
+        pair = self._choose_pair(prior, here)
+        fused = fuse_points(
+            self.cameras,
+            obs,
+            ok,
+            pair=pair,
+            predicted=prior if np.isfinite(prior).any() else None,
+            mode=self.mode,
+            max_reprojection_px=self.max_reprojection_px,
+            max_ray_gap=self.max_ray_gap,
+        )
+        measured = np.where(
+            (fused.method >= Method.PAIR)[:, None], fused.points, np.nan
+        )
+        smoothed, predicted_next = self.filter.step(measured)
+        smoothed = np.where(np.isfinite(smoothed), smoothed, fused.points)
+        pose, joints = self._fit(smoothed)
+        self._state.predicted = np.asarray(predicted_next, dtype=np.float64)
+        self._state.pair = fused.pair
+        uv_used = np.where(fused.used[:, :, None], fused.uv, np.nan)
+        return FrameResult(
+            frame=int(frame),
+            time=float(time),
+            points=fused.points,
+            method=fused.method,
+            n_views=fused.n_views,
+            smoothed=smoothed,
+            predicted_next=self._state.predicted.copy(),
+            pair=fused.pair,
+            uv_used=uv_used,
+            uv_tracked=np.where(here[:, None, None], fused.uv, np.nan),
+            present=here,
+            pose=pose,
+            joints=joints,
+            compute_s=_time.perf_counter() - start,
+        )
+
+    def _choose_pair(self, prior: NDArray[np.float64], here: NDArray[np.bool_]) -> tuple[int, int]:
+        """The frontal pair from the predicted feet (paper 3.5.2) among the cameras that
+        delivered; the last pair if the feet give no direction."""
+        if len(self.cameras) == 2:
+            return (0, 1)
+        choice = select_pair(
+            self._centers, prior[_LEFT_FOOT], prior[_RIGHT_FOOT], previous=self._state.pair,
+            available=here,
+        )
+        return choice.pair
+
+    def _fit(self, points: NDArray[np.float64]) -> tuple[Any, Any]:
+        """Analytic IK of the body model on the filtered points (NaN rows are held)."""
+        if self.model is None or not np.isfinite(points).any():
+            return None, None
+        from mocap import body
+
+        result = body.solve_ik(self.model, points, self.ik_config, previous=self._state.pose)
+        self._state.pose = result.pose
+        return result.pose, result.joints
+
+
+class Pipeline:
+    """Trackers plus :class:`Integrator`: camera images in, :class:`FrameResult` out.
+
+    Args:
+        cameras: the C calibrated cameras.
+        trackers: one ``mocap.track2d.Tracker`` per camera, in camera order.
+        **integrator: keyword arguments for :class:`Integrator` (``fps``, ``model``, ...).
+    """
+
+    def __init__(self, cameras: Sequence[Any], trackers: Sequence[Any], **integrator: Any) -> None:
+        if len(trackers) != len(cameras):
+            raise ValueError(
+                f"Pipeline: {len(cameras)} cameras but {len(trackers)} trackers"
+            )
+        self.cameras = list(cameras)
+        self.trackers = list(trackers)
+        self.integrator = Integrator(cameras, **integrator)
+        self.last_observations: list[Any] = [None] * len(cameras)
+        self.last_views: PredictedViews | None = None
+
+    def step(self, frame: int, time: float, images: Sequence[Any | None]) -> FrameResult:
+        """Track every camera's image of frame ``frame`` and integrate.
+
+        Args:
+            frame: frame number.
+            time: capture time in seconds.
+            images: per camera a YUYV ``(H, W, 2)`` or BGR ``(H, W, 3)`` uint8 image, or
+                None for a camera that delivered nothing this frame.
+
+        Returns:
+            The frame's :class:`FrameResult`. ``last_observations`` holds the trackers'
+            ``Observation2D`` objects (None for missing cameras) and ``last_views`` the
+            predicted views they were given, e.g. for the mosaic.
+        """
+        if len(images) != len(self.cameras):
+            raise ValueError(f"images: expected {len(self.cameras)} entries, got {len(images)}")
+        views = self.integrator.predicted_views()
+        # The trackers read False as "predicted occluded"; where there is no prediction at all
+        # (first frames, a point never seen) say nothing rather than "occluded".
+        unknown = ~np.isfinite(views.uv).all(axis=2)
+        tracker_visibility = views.visible | unknown
+        self.last_views = views
+        c = len(self.cameras)
+        uv = np.full((c, N_POINTS, 2), np.nan)
+        seen = np.zeros((c, N_POINTS), dtype=bool)
+        present = np.zeros(c, dtype=bool)
+        for ci, image in enumerate(images):
+            if image is None:
+                self.last_observations[ci] = None
+                continue
+            obs = self.trackers[ci].update(image, views.uv[ci], tracker_visibility[ci])
+            self.last_observations[ci] = obs
+            uv[ci], seen[ci] = observation_arrays(obs)
+            present[ci] = True
+        return self.integrator.integrate(frame, time, uv, seen, present)
+
+
+def observation_arrays(obs: Any) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """A tracker's ``Observation2D`` as ``(uv (6, 2), usable (6,))``: usable = visible, not
+    occluded (an occluded blob keeps its initial ellipse, too rough to triangulate), finite."""
+    uv = np.asarray(obs.positions, dtype=np.float64).reshape(N_POINTS, 2)
+    usable = np.asarray(obs.visible, dtype=bool) & ~np.asarray(obs.occluded, dtype=bool)
+    usable &= np.isfinite(uv).all(axis=1)
+    return uv, usable
+
+
+def make_studio(cameras: int = 6, motion: str = "turn", seed: int = 0, frames: int = 300,
+                **studio: Any) -> Any:
+    """A ``mocap.studio.Studio`` for a run.
+
+    Six (or 3-8) cameras: the studio's evenly spaced rig (paper Fig. 16). Two cameras: not
+    the evenly spaced pair (opposite each other, which makes nearly collinear rays for
+    points near the line between them) but the *adjacent* pair of the six-camera rig that
+    sees the subject most frontally at frame 0 (:func:`mocap.fusion.select_pair`), which
+    is the paper's two-camera set-up.
+    """
+    from mocap.geometry import CameraGroup
+    from mocap.studio import Studio, default_rig
+
+    if cameras != 2:
+        return Studio(cameras=cameras, motion=motion, seed=seed, frames=frames, **studio)
+    probe = Studio(cameras=6, motion=motion, seed=seed, frames=frames, **studio)
+    feet = probe.ground_truth(0).points
+    rig = default_rig(6)
+    pair = select_pair(rig.centers, feet[_LEFT_FOOT], feet[_RIGHT_FOOT]).pair
+    group = CameraGroup([rig[i] for i in sorted(pair)])
+    return Studio(cameras=group, motion=motion, seed=seed, frames=frames, **studio)
+
+
+def train_skin(studio: Any, frames: Sequence[int] | None = None) -> Any:
+    """Fit the eq. 1-2 skin model from studio renders and their ground-truth skin masks.
+
+    Args:
+        studio: a ``mocap.studio.Studio``.
+        frames: the training frames (default: three spread over the session), every camera.
+    """
+    from mocap.track2d import SkinModel
+
+    if frames is None:
+        frames = [0, studio.frames // 3, (2 * studio.frames) // 3]
+    views = [studio.render(c, f) for c in range(len(studio.cameras)) for f in frames]
+    return SkinModel.fit([v.bgr for v in views], [v.skin_mask for v in views])
+
+
+def studio_pipeline(studio: Any, *, skin: Any = None, **integrator: Any) -> Pipeline:
+    """A :class:`Pipeline` for a ``mocap.studio.Studio``: its cameras, one tracker per
+    camera with the empty room as background, the skin model trained on the studio
+    (:func:`train_skin`) unless given, and the studio subject's body model.
+
+    Args:
+        studio: the studio.
+        skin: a ``mocap.track2d.SkinModel`` (default: :func:`train_skin`).
+        **integrator: :class:`Integrator` keywords (``mode``, ``filter``, ...); ``fps`` and
+            ``model`` default to the studio's.
+    """
+    from mocap.track2d import BackgroundModel, Tracker
+
+    skin = skin if skin is not None else train_skin(studio)
+    cameras = list(studio.cameras)
+    trackers = [Tracker(skin, BackgroundModel(studio.background(c))) for c in range(len(cameras))]
+    integrator.setdefault("fps", studio.fps)
+    integrator.setdefault("model", studio.model)
+    return Pipeline(cameras, trackers, **integrator)
+
+
+def session_pipeline(
+    path: str | Path, *, skin: Any = None, **integrator: Any
+) -> tuple[Pipeline, Any]:
+    """A :class:`Pipeline` for a recorded session folder (``mocap.studio.load_session``).
+
+    What the trackers need beyond the calibration, in order of preference:
+
+    - skin model: ``skin`` (a ``SkinModel`` or a path to ``mocap train-color``'s TOML), else
+      ``DIR/skin.toml``, else -- for a session the studio synthesised (``session.toml``
+      names its motion and seed) -- trained on that studio;
+    - background per camera: ``DIR/background/<camera>.png`` (a frame of the empty room),
+      else the synthesising studio's empty room, else the per-pixel median of 15 frames
+      spread over the video (fine when the subject moves about, poor when they stay put);
+    - body model: ``subject_height`` from ``session.toml`` (default 1.7 m).
+
+    Returns ``(pipeline, session)``.
+    """
+    import cv2
+
+    from mocap.body import BodyModel
+    from mocap.studio import Studio, load_session
+    from mocap.track2d import BackgroundModel, SkinModel, Tracker
+
+    session = load_session(path)
+    root = Path(session.path)
+    names = list(session.cameras.names)
+    meta = session.meta
+    studio = None
+    if "motion" in meta and "seed" in meta:
+        try:
+            studio = Studio(cameras=session.cameras, motion=str(meta["motion"]),
+                            seed=int(meta["seed"]), frames=int(meta.get("frames") or 300),
+                            fps=session.fps, height=meta.get("subject_height"))
+        except ValueError:
+            studio = None  # not a studio motion (e.g. a user's label): no synthetic help
+    if isinstance(skin, str | Path):
+        skin = SkinModel.load(skin)
+    if skin is None and (root / "skin.toml").is_file():
+        skin = SkinModel.load(root / "skin.toml")
+    if skin is None:
+        if studio is None:
+            raise FileNotFoundError(
+                f"session {root}: no skin model; pass one (mocap train-color) or put skin.toml "
+                "in the session folder"
+            )
+        skin = train_skin(studio)
+    trackers = []
+    for c, name in enumerate(names):
+        png = root / "background" / f"{name}.png"
+        if png.is_file():
+            image = cv2.imread(str(png), cv2.IMREAD_COLOR)
+            if image is None:
+                raise ValueError(f"{png}: not a readable image")
+            background = BackgroundModel(np.asarray(image, dtype=np.uint8))
+        elif studio is not None:
+            background = BackgroundModel(studio.background(c))
+        else:
+            background = BackgroundModel.learn(_spread_frames(session, c, 15))
+        trackers.append(Tracker(skin, background))
+    integrator.setdefault("fps", session.fps)
+    integrator.setdefault("model", BodyModel.from_height(float(meta.get("subject_height", 1.7))))
+    return Pipeline(list(session.cameras), trackers, **integrator), session
+
+
+def _spread_frames(session: Any, cam: int, count: int) -> list[Any]:
+    with session.source(cam) as source:
+        total = session.frames or len(source)
+        picks = sorted({int(i) for i in np.linspace(0, max(total - 1, 0), count)})
+        return [source.read(i).copy() for i in picks]
+
+
+@dataclass
+class RunInput:
+    """Everything a run needs, from the built-in studio or a session folder
+    (:func:`open_input`).
+
+    Attributes:
+        pipeline: the :class:`Pipeline` (trackers and integrator).
+        read: ``read(camera_index, frame)`` -> YUYV image ``(H, W, 2)`` uint8.
+        fps: capture frame rate.
+        frames: frames available (the session's length, or the studio session's).
+        ground_truth: ``frame -> (6, 3)`` true points (metres), None without ground truth.
+        label: what is being replayed, for reports ("studio turn seed 0, 6 cameras").
+        close: release the video files (a no-op for the studio).
+        sources: the per-camera ``mocap.studio.FrameSource`` objects behind ``read`` (their
+            ``statistics()`` count dropped and repeated source frames).
+    """
+
+    pipeline: Pipeline
+    read: Callable[[int, int], Any]
+    fps: float
+    frames: int
+    ground_truth: Callable[[int], NDArray[np.float64]] | None
+    label: str
+    close: Callable[[], None]
+    sources: list[Any] = field(default_factory=list)
+
+
+def open_input(
+    *,
+    session: str | Path | None = None,
+    cameras: int = 6,
+    motion: str = "turn",
+    seed: int = 0,
+    frames: int = 300,
+    skin: Any = None,
+    **integrator: Any,
+) -> RunInput:
+    """Open the built-in studio (:func:`make_studio`) or, with ``session``, a session folder
+    (:func:`session_pipeline`) as a :class:`RunInput`. ``frames`` is the studio session's
+    length (ignored for a session folder, which has its own)."""
+    if session is None:
+        studio = make_studio(cameras, motion, seed, frames)
+        pipe = studio_pipeline(studio, skin=skin, **integrator)
+        # The studio's frame sources (live render, YUV422), like a camera's.
+        live = [studio.source(c) for c in range(len(studio.cameras))]
+        return RunInput(
+            pipeline=pipe,
+            read=lambda c, f: live[c].read(f),
+            fps=studio.fps,
+            frames=studio.frames,
+            ground_truth=lambda f: studio.ground_truth(f).points,
+            label=f"studio {motion} seed {seed}, {len(studio.cameras)} cameras",
+            close=lambda: None,
+            sources=live,
+        )
+    pipe, sess = session_pipeline(session, skin=skin, **integrator)
+    sources = [sess.source(c) for c in range(len(sess.cameras))]
+    truth = sess.truth_arrays()["points"] if sess.has_ground_truth else None
+
+    def close() -> None:
+        for src in sources:
+            src.close()
+
+    n = sess.frames if sess.frames is not None else min(len(src) for src in sources)
+    return RunInput(
+        pipeline=pipe,
+        read=lambda c, f: sources[c].read(f),
+        fps=sess.fps,
+        frames=int(n),
+        ground_truth=None if truth is None else (lambda f: truth[f]),
+        label=f"session {sess.path}, {len(sess.cameras)} cameras",
+        close=close,
+        sources=sources,
+    )
+
+
+@dataclass
+class OfflineRun:
+    """What :func:`run_offline` produced: per-frame results, the report summary, and the
+    run folder (None when none was written)."""
+
+    results: list[FrameResult]
+    summary: dict[str, Any]
+    folder: Path | None
+
+
+def run_offline(
+    pipeline: Pipeline,
+    frames: Iterable[int],
+    read: Callable[[int, int], Any | None],
+    *,
+    fps: float,
+    folder: str | Path | None = None,
+    ground_truth: Callable[[int], ArrayLike] | None = None,
+    mosaic: bool = True,
+    mosaic_every: int = 1,
+    extra: dict[str, Any] | None = None,
+) -> OfflineRun:
+    """Drive ``pipeline`` over ``frames`` in one process and (optionally) write a run folder.
+
+    Args:
+        pipeline: the :class:`Pipeline`.
+        frames: frame numbers, in order.
+        read: ``read(camera_index, frame) -> image`` (YUYV or BGR), or None for a camera
+            that has no frame (it is counted as a drop of that camera's node).
+        fps: capture frame rate (frame ``t`` is captured at ``t / fps``).
+        folder: write the run folder here (``mocap.report.RunFolder``); None = no files.
+        ground_truth: ``frame -> (6, 3)`` true points (metres), for the error figures.
+        mosaic, mosaic_every: the mosaic video, and which frames go in it.
+        extra: more entries for ``report.json``.
+
+    Latency here is capture-to-pose inside one process: from the start of reading the
+    frame's images to the fitted pose. Returns an :class:`OfflineRun`.
+    """
+    from mocap.report import RunFolder, RunStats, summarize
+
+    names = [str(getattr(c, "name", f"cam{i + 1:02d}")) for i, c in enumerate(pipeline.cameras)]
+    run = None
+    if folder is not None:
+        run = RunFolder(folder, pipeline.cameras, fps=fps, model=pipeline.integrator.model,
+                        mosaic=mosaic, mosaic_every=mosaic_every)
+    results: list[FrameResult] = []
+    latencies: list[float] = []
+    drops: dict[str, dict[str, int]] = {}
+    truth: dict[int, NDArray[np.float64]] = {}
+    n_frames = 0
+    wall0 = _time.perf_counter()
+    for frame in frames:
+        n_frames += 1
+        start = _time.perf_counter()
+        images = [read(c, frame) for c in range(len(pipeline.cameras))]
+        for c, image in enumerate(images):
+            if image is None:
+                node = drops.setdefault(names[c], {})
+                node["missing_frame"] = node.get("missing_frame", 0) + 1
+        result = pipeline.step(frame, frame / fps, images)
+        latencies.append(_time.perf_counter() - start)
+        results.append(result)
+        if ground_truth is not None:
+            truth[frame] = np.asarray(ground_truth(frame), dtype=np.float64)
+        if run is not None:
+            run.add(result, images, pipeline.last_observations,
+                    None if pipeline.last_views is None else pipeline.last_views.visible)
+    wall = _time.perf_counter() - wall0
+    stats = RunStats(frames_expected=n_frames, wall_s=wall, drops=drops, latencies_s=latencies,
+                     extra=dict(extra or {}))
+    gt = truth if ground_truth is not None else None
+    if run is not None:
+        summary = run.finish(stats, gt)
+        return OfflineRun(results, summary, run.folder)
+    summary = summarize(results, fps=fps, camera_names=names, stats=stats, ground_truth=gt)
+    return OfflineRun(results, summary, None)
+
+
+class _BodyFilter:
+    """``mocap.body``'s constant-velocity Kalman filter behind ``step(points) ->
+    (smoothed, predicted_next)``, the one method :class:`Integrator` needs of a filter."""
+
+    def __init__(self, fps: float, **options: Any) -> None:
+        from mocap.body import PointFilter
+
+        self.inner = PointFilter(fps, **options)
+
+    def step(self, points: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        out = self.inner.update(points)
+        return out.smoothed, out.predicted
+
+
+def _default_filter(fps: float) -> Any:
+    """The body package's point filter, adapted to ``step(points) -> (smoothed, predicted)``."""
+    return _BodyFilter(fps)

@@ -1,0 +1,151 @@
+"""The RPV task wrappers: array layouts, one frame through the tasks by hand, and the
+two-camera cluster on a short studio session."""
+
+from __future__ import annotations
+
+import json
+import threading
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+import mocap.nodes as nodes
+from mocap.nodes._camera import capture_post, capture_pre, capture_user
+from mocap.nodes._integrate import integrate_post, integrate_pre, integrate_user
+from rpv_async.config import loads_connection
+from rpv_async.node import AsyncInputs, AsyncValue, Inputs, Outputs, resolve_task
+from rpv_async.node._links import FrameMeta
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+STUDIO = {"cameras": 2, "motion": "wave", "seed": 0, "frames": 30, "_frames": 30}
+
+
+def test_keywords_are_registered_and_reachable_from_a_connection_file() -> None:
+    for keyword in nodes.KEYWORDS:
+        assert resolve_task(keyword).keyword == keyword
+    assert resolve_task("mocap.nodes:capture") is nodes.capture
+    assert resolve_task("mocap.nodes:integrate").keyword == "mocap.integrate"
+
+
+def test_blob_layout_round_trip() -> None:
+    class Obs:
+        positions = np.array([[1.5, 2.5]] * 5 + [[np.nan, np.nan]])
+        visible = np.array([1, 1, 0, 1, 1, 0], bool)
+        occluded = np.array([0, 0, 0, 1, 0, 0], bool)
+        confidence = np.linspace(0, 1, 6)
+        areas = np.arange(6.0)
+
+    buf = np.zeros((6, 6), np.float32)
+    nodes.encode_blobs(Obs(), buf)
+    uv, usable, present = nodes.decode_blobs(buf)
+    assert present and usable.tolist() == [True, True, False, False, True, False]
+    np.testing.assert_allclose(uv[:5], 1.5 + np.array([[0, 1]] * 5))
+    assert np.isnan(uv[5]).all()
+    uv, usable, present = nodes.decode_blobs(None)
+    assert not present and not usable.any() and np.isnan(uv).all()
+
+
+class Sent:
+    def __init__(self) -> None:
+        self.values: dict[str, Any] = {}
+
+    def __call__(self, name: str, value: Any) -> None:
+        self.values[name] = value
+
+
+def outputs(frame: int, arrays: dict[str, np.ndarray], sent: Sent) -> Outputs:
+    return Outputs(frame, arrays, sent, threading.Event())
+
+
+def test_one_frame_through_the_camera_and_integration_tasks_by_hand(tmp_path: Path) -> None:
+    cams = [capture_pre({**STUDIO, "_pc": pc}) for pc in (1, 2)]
+    integ = integrate_pre({**STUDIO, "out": str(tmp_path / "run"), "_frame_rate": 30.0})
+    predicted: AsyncValue | None = None
+    visibility: AsyncValue | None = None
+    for frame in range(6):
+        blobs, images = [], []
+        for cam in cams:
+            arrays = {"blobs": np.zeros((6, 6), np.float32),
+                      "image": np.zeros((240, 320, 2), np.uint8)}
+            capture_user({}, outputs(frame, arrays, Sent()),
+                         AsyncInputs({"predicted": predicted, "visibility": visibility}), cam)
+            blobs.append(arrays["blobs"])
+            images.append(arrays["image"])
+        meta = FrameMeta(frame, 0.0)
+        inputs = Inputs(frame, {"blobs": tuple(blobs), "images": tuple(images)},
+                        {"blobs": meta}, False)
+        sent = Sent()
+        integrate_user(inputs, outputs(frame, {}, sent), AsyncInputs({}), integ)
+        assert sent.values["predicted"].shape == (6, 3)
+        assert sent.values["visibility"].shape == (2, 6)
+        predicted = AsyncValue(sent.values["predicted"], 0.0, 7)
+        visibility = AsyncValue(sent.values["visibility"], 0.0, 7)
+    assert cams[0].predictions_used == 5  # every frame after the first had a prediction
+    reports = [capture_post(c) for c in cams]
+    assert reports[0]["frames_tracked"] == 6
+    brief = integrate_post(integ)
+    assert brief["frames"]["delivered"] == 6
+    assert brief["error_median_mm"]["head"] < 15.0
+    assert (tmp_path / "run" / "mosaic.mp4").is_file()
+
+
+def two_camera_cluster(out: Path, frames: int) -> Any:
+    text = (CONFIGS / "mocap_2cam.yaml").read_text()
+    text = text.replace("motion: turn", "motion: wave")
+    text = text.replace("out: runs/mocap_2cam", f"out: {out}")
+    # Every frame the cameras capture is processed, in order; 10 fps leaves room on a loaded
+    # machine (a source that is still busy at its next FSS does not capture that frame).
+    text = text.replace("error_mode: data_missing", "error_mode: complete_queuing")
+    return loads_connection(text, file="mocap_2cam.yaml", frames=frames, frame_rate=10.0)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(90)
+async def test_two_camera_cluster_on_a_short_studio_session(tmp_path: Path) -> None:
+    from rpv_async.testing import run_cluster
+
+    frames = 30
+    conn = two_camera_cluster(tmp_path / "run", frames)
+    results = await run_cluster(conn, frames=frames, timeout=80.0)
+    assert results[7].summary is not None
+    report = json.loads((tmp_path / "run" / "report.json").read_text())
+    delivered = report["frames"]["delivered"]
+    captured = min(results[pc].summary["processed"] for pc in (1, 2))
+    # Every frame both cameras captured reached a pose, with both cameras contributing.
+    assert delivered >= captured >= 0.7 * frames, {pc: r.summary for pc, r in results.items()}
+    assert report["frames_by_contributing_cameras"] == {"2": delivered}
+    err = report["error_3d"]["reconstructed"]
+    # Stated tolerances for 30 frames of waving seen by two adjacent cameras (measured
+    # head ~4 mm, hands ~10-25 mm; the 2-D tracker's torso and feet are biased, see the
+    # issue-10 note), with margin for the timing-dependent age of the async prediction.
+    assert err["head"]["median_mm"] < 15.0
+    assert err["left_hand"]["median_mm"] < 40.0
+    assert err["right_hand"]["median_mm"] < 60.0
+    assert err["head"]["n"] >= delivered - 3
+    doc = json.loads((tmp_path / "run" / "points3d.json").read_text())
+    numbers = [f["frame"] for f in doc["frames"]]
+    assert numbers == sorted(numbers) and len(numbers) == delivered
+
+
+def test_split_capture_and_track2d_and_a_camera_going_dark() -> None:
+    from mocap.nodes._camera import track2d_user
+
+    grab = capture_pre({**STUDIO, "_pc": 1, "track": False, "stop_at": 2})
+    track = capture_pre({**STUDIO, "_pc": 1})
+    for frame in range(3):
+        image = np.zeros((240, 320, 2), np.uint8)
+        out = outputs(frame, {"image": image}, Sent())
+        capture_user({}, out, AsyncInputs({}), grab)
+        if frame == 2:
+            assert out.skipped  # dark from frame 2: nothing is sent
+            break
+        assert not out.skipped and image.any()
+        blobs = np.zeros((6, 6), np.float32)
+        track2d_user(Inputs(frame, {"image": image}, {}, False),
+                     outputs(frame, {"blobs": blobs}, Sent()), AsyncInputs({}), track)
+        uv, usable, present = nodes.decode_blobs(blobs)
+        assert present and usable[1]  # the head is found in every frame
+    assert capture_post(grab)["frames_tracked"] == 0
+    assert capture_post(track)["frames_tracked"] == 2

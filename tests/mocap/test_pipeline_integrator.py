@@ -1,0 +1,120 @@
+"""The integration node's per-frame step on synthetic observations (no images)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mocap.fusion import Method
+from mocap.geometry import Camera, CameraGroup
+from mocap.pipeline import Integrator
+
+
+class PassThrough:
+    """A filter double: the estimate is the measurement, the prediction the last estimate."""
+
+    def __init__(self) -> None:
+        self.last = np.full((6, 3), np.nan)
+
+    def step(self, measured: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        self.last = np.where(np.isfinite(measured), measured, self.last)
+        return self.last.copy(), self.last.copy()
+
+
+def ring(n: int = 6) -> list[Camera]:
+    cams = []
+    for k in range(n):
+        a = 2 * math.pi * k / n
+        pos = (3.0 * math.cos(a), 3.0 * math.sin(a), 1.2)
+        cams.append(Camera.look_at(f"cam{k + 1}", (320, 240), 300.0, pos, (0.0, 0.0, 1.0)))
+    return cams
+
+
+def standing(facing_rad: float) -> np.ndarray:
+    """Six points of a person at the origin facing ``facing_rad``; world metres."""
+    f = np.array([math.cos(facing_rad), math.sin(facing_rad), 0.0])
+    left = np.array([-f[1], f[0], 0.0])
+    return np.array([
+        (0.0, 0.0, 1.05),
+        (0.0, 0.0, 1.6),
+        *(0.3 * left + 0.15 * f + (0, 0, 1.0),),
+        *(-0.3 * left + 0.15 * f + (0, 0, 1.0),),
+        *(0.12 * left + 0.05 * f + (0, 0, 0.06),),
+        *(-0.12 * left + 0.05 * f + (0, 0, 0.06),),
+    ])
+
+
+def test_a_turning_subject_is_reconstructed_and_the_pair_follows_the_front() -> None:
+    rng = np.random.default_rng(7)
+    cams = ring()
+    group = CameraGroup(cams)
+    integ = Integrator(cams, fps=30.0, filter=PassThrough())
+    errors = []
+    pairs = set()
+    for frame in range(72):
+        facing = 2 * math.pi * frame / 72
+        X = standing(facing)
+        uv = group.project(X) + rng.normal(0.0, 0.5, (6, 6, 2))
+        if frame >= 1:
+            # The prediction (last frame's points) must be close to this frame's truth.
+            assert np.linalg.norm(integ.predicted - X, axis=1).max() < 0.1
+        res = integ.integrate(frame, frame / 30.0, uv)
+        assert (res.method == Method.NVIEW).all() and res.contributing == 6
+        errors.append(np.linalg.norm(res.points - X, axis=1))
+        if frame >= 1:
+            # The pair is chosen from the predicted feet: both cameras in front of the subject.
+            for c in res.pair:
+                to_cam = cams[c].center[:2] / np.linalg.norm(cams[c].center[:2])
+                assert to_cam @ (math.cos(facing), math.sin(facing)) > 0.3
+        pairs.add(tuple(sorted(res.pair)))
+    assert np.median(errors) < 0.005
+    assert len(pairs) == 6  # a full turn visits every adjacent pair
+
+
+def test_missing_cameras_and_occluded_points_degrade_gracefully() -> None:
+    rng = np.random.default_rng(8)
+    cams = ring()
+    group = CameraGroup(cams)
+    integ = Integrator(cams, filter=PassThrough())
+    X = standing(0.0)
+    integ.integrate(0, 0.0, group.project(X))
+    uv = group.project(X) + rng.normal(0.0, 0.3, (6, 6, 2))
+    present = np.array([True, False, True, False, False, False])
+    uv[~present] = np.nan
+    seen = np.ones((6, 6), dtype=bool)
+    seen[2, 3] = False  # right hand occluded in camera 3: only camera 1 sees it
+    res = integ.integrate(1, 1 / 30, uv, seen, present)
+    assert res.n_cameras == 2 and res.contributing == 2
+    assert res.method[3] == Method.PREDICTED
+    assert (res.method[[0, 1, 2, 4, 5]] == Method.NVIEW).all()
+    np.testing.assert_allclose(res.points, X, atol=0.02)
+    assert np.isnan(res.uv_used[1]).all() and np.isnan(res.uv_used[2, 3]).all()
+    # Nothing at all arrives: every point is predicted, poses keep coming.
+    res = integ.integrate(2, 2 / 30, np.full((6, 6, 2), np.nan))
+    assert (res.method == Method.PREDICTED).all() and res.contributing == 0
+    assert np.isfinite(res.smoothed).all()
+
+
+def test_predicted_views_are_the_reprojected_prediction() -> None:
+    cams = ring()
+    group = CameraGroup(cams)
+    integ = Integrator(cams, filter=PassThrough())
+    assert not integ.predicted_views().visible.any()  # nothing predicted yet
+    X = standing(0.0)
+    X[3] = (0.3, 0.0, 1.05)  # right hand straight in front of the torso
+    integ.integrate(0, 0.0, group.project(X))
+    views = integ.predicted_views()
+    np.testing.assert_allclose(views.uv, group.project(X), atol=1e-6)
+    assert views.visible[:, 0].all()  # the torso is seen from everywhere
+    assert views.visible[0, 3]  # camera 1, in front, sees the hand
+    assert not views.visible[3, 3]  # camera 4, behind, has the torso in the way
+
+
+def test_wrong_shapes_are_refused() -> None:
+    integ = Integrator(ring(3), filter=PassThrough())
+    with pytest.raises(ValueError, match="uv"):
+        integ.integrate(0, 0.0, np.zeros((2, 6, 2)))
+    with pytest.raises(ValueError, match="at least 2"):
+        Integrator(ring(1), filter=PassThrough())

@@ -3,14 +3,17 @@
 ::
 
     rpv-sim FILE [--frames N] [--frame-rate HZ] [--summary-json PATH] [--trace PATH]
-            [--live | --quiet] [--timeout S] [--realtime]
+            [--live | --quiet] [--timeout S] [--realtime] [--restart-lost]
 
 Shows live progress per node (frames, fps, drops, latency), forwards Ctrl-C to the nodes and
 leaves no process, socket or shared-memory segment behind. ``--summary-json`` writes the run's
 summary (``ok``, ``frames``, per node ``keyword``/``processed``/``dropped``/``latency_ms``,
 ``end_to_end_latency_ms``, ...); ``--trace`` every verdict as JSON lines. Exit status: 0 ok,
 2 bad connection file (message, no traceback), 1 runtime failure (the failing node and its
-reason are printed), 130 interrupted.
+reason are printed), 130 interrupted. Losing a node marked ``optional`` is not a failure: the
+run goes on without it (``--restart-lost`` starts it again), and ``ok`` says only optional
+nodes were lost (``lost`` in the summary). Each node's ``post()`` result is printed at the end
+(``run_folder`` first) and saved under ``nodes[pc].post``.
 """
 
 from __future__ import annotations
@@ -41,6 +44,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=None, help="fail after S seconds")
     p.add_argument("--realtime", action="store_true",
                    help="run the nodes under SCHED_FIFO (see rpv-node --realtime)")
+    p.add_argument("--restart-lost", action="store_true",
+                   help="restart a lost optional node (as if it said restart: true)")
     return p
 
 
@@ -55,7 +60,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         result = run_loop(simulate(conn, args.file, frames=args.frames, trace=args.trace,
                                    live=args.live, out=out, timeout=args.timeout,
-                                   node_args=["--realtime"] if args.realtime else None))
+                                   node_args=["--realtime"] if args.realtime else None,
+                                   restart_lost=args.restart_lost))
     finally:
         if args.quiet:
             out.close()
@@ -64,7 +70,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         path = Path(args.summary_json)
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(summary, indent=2) + "\n")
-    if result.ok:
+    lost = summary["lost"]
+    if result.ok and lost:
+        print(f"rpv-sim: ok, {result.frames} frames, degraded: optional node(s) "
+              f"{', '.join(map(str, lost))} lost", file=sys.stderr)
+    elif result.ok:
         print(f"rpv-sim: ok, {result.frames} frames", file=sys.stderr)
     elif result.interrupted:
         print("rpv-sim: interrupted", file=sys.stderr)

@@ -11,6 +11,13 @@ This layer imports nothing of the node runtime: a plan never needs a task to be 
 
 from __future__ import annotations
 
+from rpv_async.config._forms import (
+    FormPlan,
+    TileLayout,
+    merge_layout,
+    split_layout,
+    tile_name,
+)
 from rpv_async.config._load import load_connection, loads_connection
 from rpv_async.config._models import (
     AsyncInputSpec,
@@ -44,6 +51,7 @@ __all__ = [
     "EdgePlan",
     "ErrorMode",
     "Fallback",
+    "FormPlan",
     "InputPlan",
     "InputSpec",
     "NodePlan",
@@ -53,7 +61,11 @@ __all__ = [
     "OutputSpec",
     "PathPlan",
     "Plan",
+    "TileLayout",
     "build_plan",
     "load_connection",
     "loads_connection",
+    "merge_layout",
+    "split_layout",
+    "tile_name",
 ]

@@ -6,7 +6,9 @@ field path as a tuple (the loader turns it into ``FILE:LINE:COL``). Kinds raised
 
 ``pc_mismatch``, ``unknown_pc``, ``sync_has_inputs``, ``sync_node_io``, ``unknown_output``,
 ``async_as_sync``, ``sync_as_async``, ``duplicate_source``, ``gather_shape_mismatch``,
-``round_robin_single_consumer``, ``bad_min_sources``, ``sync_cycle`` (``details["cycle"]``:
+``round_robin_single_consumer``, ``bad_min_sources``, and from
+:func:`rpv_async.config._forms.check_forms` ``bad_split``, ``bad_merge``,
+``round_robin_same_node``; ``sync_cycle`` (``details["cycle"]``:
 the PCs around the cycle, first repeated last), ``unreachable``, ``duplicate_port``,
 ``bad_port``.
 """
@@ -61,6 +63,10 @@ def check_connection(conn: Connection) -> None:
     _check_cycles(conn)
     _check_reachable(conn)
     _check_ports(conn)
+    # Parallel forms last: they read shapes through references checked above.
+    from rpv_async.config._forms import check_forms
+
+    check_forms(conn)
 
 
 def _check_sync_node(conn: Connection) -> None:

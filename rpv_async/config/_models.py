@@ -312,7 +312,9 @@ class NodeSpec(BaseModel):
     others TCP on ``port`` (default ``cluster.base_port + pc``). ``error_mode`` ``None``
     means the cluster default. ``fallback``/``fallback_value`` apply to ``incomplete_data``;
     ``on_full`` to ``complete_queuing``; ``min_sources`` lets a ``data_missing`` gather
-    proceed with at least that many of its sources.
+    proceed with at least that many of its sources. ``optional``: losing this node (killed,
+    crashed, failed) does not stop the others (see ``docs/connection-file.md``, "Optional
+    nodes"); ``restart``: ``rpv-sim`` starts a lost optional node again and it rejoins.
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid", populate_by_name=True)
@@ -333,6 +335,10 @@ class NodeSpec(BaseModel):
         default="backpressure", description="complete_queuing: full buffers hold upstream or stop",
     )
     min_sources: int | None = Field(default=None, ge=1, description="data_missing gather minimum")
+    optional: bool = Field(
+        default=False, description="the cluster survives this node's loss (killed or failed)")
+    restart: bool = Field(
+        default=False, description="rpv-sim restarts this optional node when it is lost")
 
     @field_validator("inputs", "async_inputs", "outputs")
     @classmethod

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from rpv_async.config._checks import sync_edges
+from rpv_async.config._forms import FormPlan, describe_forms
 from rpv_async.config._models import Connection, ErrorMode, NodeSpec, OutputRef
 
 __all__ = ["ConsumerPlan", "EdgePlan", "InputPlan", "NodePlan", "OutputPlan", "PathPlan",
@@ -174,7 +175,9 @@ class Plan:
     """The derived view of a connection: nodes by PC, all edges, paths, topological order.
 
     ``warnings``: legal but probably unintended things (an output nobody reads, a window
-    with no spare buffer), one sentence each; ``rpv-conn check`` prints them.
+    with no spare buffer), one sentence each; ``rpv-conn check`` prints them. ``forms``: the
+    parallel forms found (gather, temporal round robin and merge, spatial split and merge,
+    function fan-out and join; :mod:`rpv_async.config._forms`).
     """
 
     connection: Connection
@@ -183,6 +186,7 @@ class Plan:
     paths: tuple[PathPlan, ...]
     order: tuple[int, ...]
     warnings: tuple[str, ...] = ()
+    forms: tuple[FormPlan, ...] = ()
 
     def node(self, pc: int) -> NodePlan:
         """The plan of node ``pc`` (``ConfigError`` ``unknown_pc`` when absent)."""
@@ -320,7 +324,7 @@ def build_plan(conn: Connection) -> Plan:
         frames = lag[sink] + deadline[sink]
         paths.append(PathPlan(tuple(chain), frames, frames * frame_ms))
     return Plan(conn, node_plans, tuple(edges), tuple(paths), tuple(order),
-                _warnings(conn, node_plans))
+                _warnings(conn, node_plans), describe_forms(conn, node_plans))
 
 
 def _warnings(conn: Connection, plans: Mapping[int, NodePlan]) -> tuple[str, ...]:
@@ -329,6 +333,15 @@ def _warnings(conn: Connection, plans: Mapping[int, NodePlan]) -> tuple[str, ...
         for name, out in plans[pc].outputs.items():
             if not out.consumers:
                 found.append(f"output {pc}.{name} has no consumer: its frames go nowhere")
+            k = len(out.consumers)
+            have = conn.nodes[pc].outputs[name].buffers
+            if out.distribute == "round_robin" and k >= 2 and have < k + 1:
+                # Each worker holds its frame's buffer from arrival until its user call
+                # ends (lag + deadline later), so k are in use when frame t+k is captured.
+                found.append(f"output {pc}.{name} feeds {k} round-robin workers from {have} "
+                             f"buffer(s): every buffer is still held when the next frame is "
+                             f"captured, so frames are lost (not_captured) unless the workers "
+                             f"are fast; use buffers: {k + 2}")
         for name, ispec in conn.nodes[pc].inputs.items():
             if ispec.buffers == ispec.frames:
                 found.append(f"input {pc}.{name} keeps {ispec.frames} frame(s) in "

@@ -113,6 +113,8 @@ def plan_table(plan: Plan) -> str:
         for p in plan.paths:
             prows.append([" -> ".join(map(str, p.pcs)), str(p.frames), f"{p.ms:.1f}"])
         lines += ["  " + line for line in _table(prows)]
+    if plan.forms:
+        lines += ["", "parallel forms:"] + [f"  {f.kind:<14} {f.text}" for f in plan.forms]
     if plan.warnings:
         lines += ["", "warnings:"] + [f"  {w}" for w in plan.warnings]
     return "\n".join(lines) + "\n"

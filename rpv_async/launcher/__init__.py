@@ -2,6 +2,6 @@
 
 from __future__ import annotations
 
-from rpv_async.launcher._sim import NodeProcess, SimResult, simulate
+from rpv_async.launcher._sim import NodeProcess, SimResult, node_thread_env, simulate
 
-__all__ = ["NodeProcess", "SimResult", "simulate"]
+__all__ = ["NodeProcess", "SimResult", "node_thread_env", "simulate"]

@@ -6,7 +6,8 @@ progress per node from the children's ``RPV-STATUS`` lines, and gathers their ``
 lines into a :class:`SimResult`. It forwards Ctrl-C (SIGINT) to the children, and on any exit
 path — success, a failed or SIGKILLed node, Ctrl-C, an exception here — kills what is left
 and removes the run directory, so no process, socket or segment outlives the run. Children
-also get ``PR_SET_PDEATHSIG`` so they die with the launcher even if it is SIGKILLed.
+also get ``PR_SET_PDEATHSIG`` so they die with the launcher even if it is SIGKILLed, and
+one BLAS/OpenMP thread each (:func:`node_thread_env`).
 """
 
 from __future__ import annotations
@@ -23,16 +24,18 @@ import sys
 import tempfile
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
 from rpv_async.config import Connection, build_plan
 
-__all__ = ["NodeProcess", "SimResult", "simulate"]
+__all__ = ["NodeProcess", "SimResult", "node_thread_env", "simulate"]
 
 GRACE_S = 3.0  # after a failure, how long the others get to stop on their own
+MAX_RESTARTS = 3  # restarts of one lost optional node per run
+RESTART_NICE = 10  # nice increment of a restarted node (see _restart_setup)
 KILL_S = 2.0  # after SIGTERM, how long before SIGKILL
 
 
@@ -49,6 +52,15 @@ class NodeProcess:
     returncode: int | None = None
     exited_at: float | None = None
     is_sink: bool = False
+    optional: bool = False  # connection file ``optional: true``: its loss is tolerated
+    restart: bool = False  # restart it when lost (``restart: true`` or ``--restart-lost``)
+    lost: list[str] = field(default_factory=list)  # why each loss happened
+    restarts: int = 0
+
+    @property
+    def is_lost(self) -> bool:
+        """An optional node that is down now (its last run ended in failure)."""
+        return bool(self.lost) and self.returncode not in (0, None)
 
     def reason(self) -> str | None:
         """Why this node failed (``None`` when it did not)."""
@@ -98,11 +110,17 @@ class SimResult:
                 "stale_frames": s.get("stale_frames", 0),
                 "exit_code": np_.returncode,
             }
+            if np_.optional:
+                nodes[str(pc)].update(optional=True, lost=np_.is_lost,
+                                      losses=list(np_.lost), restarts=np_.restarts)
+            if s.get("peer_loss"):
+                nodes[str(pc)]["peer_loss"] = s["peer_loss"]
             for key in ("fss_arrival_late_ms", "clock_offset_ms", "clock_rtt_ms"):
                 if key in s:
                     nodes[str(pc)][key] = s[key]
             if s.get("post"):
                 nodes[str(pc)]["task"] = s["post"]
+                nodes[str(pc)]["post"] = s["post"]
             if "run_s" in s:
                 run_s = s["run_s"]
             if "fss_lateness_ms" in s:
@@ -117,8 +135,30 @@ class SimResult:
             "failed": None if self.failed_pc is None else {"pc": self.failed_pc,
                                                             "reason": self.reason},
             "wall_s": round(self.wall_s, 3), "run_s": run_s, "fss": fss, "nodes": nodes,
+            "lost": sorted(pc for pc, p in self.nodes.items() if p.lost),
             "end_to_end_latency_ms": sink_lat or {"p50": None, "p99": None, "max": None},
         }
+
+
+def node_thread_env(environ: Mapping[str, str]) -> dict[str, str]:
+    """Thread-pool settings for node processes: one BLAS/OpenMP thread each.
+
+    Every node is its own process with its own worker thread, so the cluster already uses
+    the cores; OpenBLAS's threads busy-wait between calls, and N nodes x M spinning BLAS
+    threads on a 2-core machine steal the time slices the FSS and the DSM need (a 1-2 frame
+    stall per hit). ``OPENBLAS_NUM_THREADS`` is always 1 (OpenBLAS reads it once, when numpy
+    is first imported, so it must be in the environment at exec); ``OMP_NUM_THREADS`` is 1
+    unless the launcher's own environment sets it (an explicit choice is kept).
+    """
+    env = {"OPENBLAS_NUM_THREADS": "1"}
+    if "OMP_NUM_THREADS" not in environ:
+        env["OMP_NUM_THREADS"] = "1"
+    return env
+
+
+def _optional(conn: Connection, pc: int) -> bool:
+    """Whether losing ``pc`` is tolerated (never for the sync PC, the cluster's clock)."""
+    return bool(getattr(conn.node(pc), "optional", False)) and pc != conn.cluster.sync
 
 
 def _child_setup() -> None:  # runs in the child between fork and exec
@@ -126,6 +166,20 @@ def _child_setup() -> None:  # runs in the child between fork and exec
     with contextlib.suppress(Exception):
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
         libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG: die with the launcher
+
+
+def _restart_setup(nice: int) -> Callable[[], None]:
+    """Child set-up of a restarted node: as :func:`_child_setup`, at ``nice`` lower priority.
+
+    Its start-up (imports, ``pre()``, e.g. pre-rendering a studio) must not take the CPU
+    from the nodes still running live; it stays nicer for the rest of the run (an
+    unprivileged process cannot undo nice), which costs only its own frames."""
+    def setup() -> None:
+        _child_setup()
+        if nice:
+            with contextlib.suppress(OSError):
+                os.nice(nice)
+    return setup
 
 
 def _fmt_row(np_: NodeProcess) -> str:
@@ -148,7 +202,8 @@ async def simulate(conn: Connection, file: str, *, frames: int | None = None,
                    extra_args: dict[int, list[str]] | None = None,
                    node_args: list[str] | None = None,
                    on_started: Callable[[dict[int, NodeProcess]], Any] | None = None,
-                   timeout: float | None = None) -> SimResult:
+                   timeout: float | None = None, restart_lost: bool = False,
+                   restart_nice: int = RESTART_NICE) -> SimResult:
     """Run every node of ``conn`` (loaded from ``file``) as a child process; see module doc.
 
     ``live``: redraw a progress table on ``out`` (default stderr) — default when it is a
@@ -156,15 +211,27 @@ async def simulate(conn: Connection, file: str, *, frames: int | None = None,
     once all are spawned (tests use it to kill one). ``node_args`` are passed to every
     ``rpv-node`` (e.g. ``["--realtime"]``), ``extra_args[pc]`` to one. ``timeout`` fails the run after that many
     seconds.
+
+    A node marked ``optional`` in the connection file may be lost (killed, crashed, failed)
+    without failing the run: it is logged, listed in the summary (``lost``, per node
+    ``lost``/``losses``) and the others go on; ``ok`` then means "only optional nodes were
+    lost". With ``restart: true`` on the node, or ``restart_lost``, a lost optional node is
+    started again (at most :data:`MAX_RESTARTS` times, ``restart_nice`` lower priority)
+    and rejoins the running cluster.
     """
     out = out or sys.stderr
     live = out.isatty() if live is None else live
     n_frames = conn.cluster.frames if frames is None else frames
     run_dir = tempfile.mkdtemp(prefix="rpv-", dir="/tmp")
     env = {**os.environ, "RPV_SECRET": secrets.token_hex(16), "RPV_RUN_DIR": run_dir,
-           "PYTHONUNBUFFERED": "1"}
+           "PYTHONUNBUFFERED": "1", **node_thread_env(os.environ)}
+    if restart_lost:
+        env["RPV_RESTART_LOST"] = "1"  # the nodes re-open links to a restarted peer
     plan = build_plan(conn)
-    procs = {pc: NodeProcess(pc, plan.node(pc).keyword, is_sink=plan.node(pc).is_sink)
+    procs = {pc: NodeProcess(pc, plan.node(pc).keyword, is_sink=plan.node(pc).is_sink,
+                             optional=_optional(conn, pc),
+                             restart=_optional(conn, pc) and (
+                                 restart_lost or conn.node(pc).restart))
              for pc in sorted(conn.nodes)}
     interrupted = False
     first_failure: list[int] = []
@@ -206,7 +273,23 @@ async def simulate(conn: Connection, file: str, *, frames: int | None = None,
         np_.exited_at = time.monotonic()
         with contextlib.suppress(Exception):
             await asyncio.wait_for(asyncio.gather(*readers), 2.0)
-        if np_.returncode != 0 and not first_failure:
+        if (np_.returncode != 0 and np_.optional and not first_failure and not interrupted
+                and not finishing):
+            why = np_.reason() or f"exit code {np_.returncode}"
+            np_.lost.append(why)
+            out.write(f"rpv-sim: optional node {np_.pc} lost ({why}); the others go on\n")
+            out.flush()
+            required_running = any(p.returncode is None for p in procs.values()
+                                   if not p.optional)
+            if np_.restart and np_.restarts < MAX_RESTARTS and required_running:
+                np_.restarts += 1
+                out.write(f"rpv-sim: restarting node {np_.pc} "
+                          f"({np_.restarts}/{MAX_RESTARTS})\n")
+                np_.result = None
+                np_.returncode = None
+                await spawn(np_)
+                return
+        elif np_.returncode != 0 and not first_failure:
             first_failure.append(np_.pc)
             loop.call_later(GRACE_S, _terminate_all, procs)
         if all(p.returncode is not None for p in procs.values()):
@@ -229,23 +312,29 @@ async def simulate(conn: Connection, file: str, *, frames: int | None = None,
                 out.write(f"rpv-sim t={now - started:5.1f}s " + " ".join(parts) + "\n")
                 out.flush()
 
+    async def spawn(np_: NodeProcess) -> None:
+        pc = np_.pc
+        cmd = [python or sys.executable, "-m", "rpv_async.cli.node", "--pc", str(pc), file,
+               "--status"]
+        if frames is not None:
+            cmd += ["--frames", str(frames)]
+        if trace is not None:
+            suffix = f".{np_.restarts}" if np_.restarts else ""
+            cmd += ["--trace", os.path.join(run_dir, f"trace-{pc}{suffix}.jsonl")]
+        cmd += [*(node_args or []), *(extra_args or {}).get(pc, [])]
+        np_.proc = await asyncio.create_subprocess_exec(
+            *cmd, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, env=env,
+            preexec_fn=_restart_setup(restart_nice) if np_.restarts else _child_setup)
+        watchers.append(asyncio.ensure_future(watch(np_)))
+
+    finishing = False  # once every node has ended, a late loss is not restarted
     with contextlib.suppress(NotImplementedError, RuntimeError):
         loop.add_signal_handler(signal.SIGINT, forward_sigint)
     watchers: list[asyncio.Task[None]] = []
     shower = asyncio.ensure_future(show())
     try:
-        for pc, np_ in procs.items():
-            cmd = [python or sys.executable, "-m", "rpv_async.cli.node", "--pc", str(pc), file,
-                   "--status"]
-            if frames is not None:
-                cmd += ["--frames", str(frames)]
-            if trace is not None:
-                cmd += ["--trace", os.path.join(run_dir, f"trace-{pc}.jsonl")]
-            cmd += [*(node_args or []), *(extra_args or {}).get(pc, [])]
-            np_.proc = await asyncio.create_subprocess_exec(
-                *cmd, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, env=env,
-                preexec_fn=_child_setup)
-            watchers.append(asyncio.ensure_future(watch(np_)))
+        for np_ in procs.values():
+            await spawn(np_)
         if on_started is not None:
             maybe = on_started(procs)
             if asyncio.iscoroutine(maybe):
@@ -257,7 +346,9 @@ async def simulate(conn: Connection, file: str, *, frames: int | None = None,
             first_failure.append(-1)
             _terminate_all(procs)
             await done.wait()
-        await asyncio.gather(*watchers, return_exceptions=True)
+        finishing = True
+        while not all(w.done() for w in watchers):  # a restart may have added watchers
+            await asyncio.gather(*watchers, return_exceptions=True)
     finally:
         shower.cancel()
         with contextlib.suppress(NotImplementedError, RuntimeError):
@@ -274,7 +365,7 @@ async def simulate(conn: Connection, file: str, *, frames: int | None = None,
     wall = time.monotonic() - started
     if live:
         out.write("\n".join([HEADER, *(_fmt_row(p) for p in procs.values())]) + "\n")
-    ok = all(p.returncode == 0 for p in procs.values()) and not first_failure
+    ok = all(p.returncode == 0 or p.is_lost for p in procs.values()) and not first_failure
     failed_pc, reason = _root_cause(procs, first_failure)
     if first_failure == [-1] or (first_failure and first_failure[0] == -1):
         reason = f"timed out after {timeout} s"
@@ -302,7 +393,7 @@ def _terminate_all(procs: dict[int, NodeProcess]) -> None:
 def _root_cause(procs: dict[int, NodeProcess], order: list[int]) -> tuple[int | None, str | None]:
     """The node whose failure caused the others': a killed one, else one whose reason is not
     an echo of another node's failure or a lost link, else the first to exit."""
-    failed = [p for p in procs.values() if p.returncode not in (0, None)]
+    failed = [p for p in procs.values() if p.returncode not in (0, None) and not p.is_lost]
     if not failed:
         return None, None
     failed.sort(key=lambda p: p.exited_at or 0.0)
@@ -336,5 +427,31 @@ def summary_lines(result: SimResult) -> list[str]:
     e2e = s["end_to_end_latency_ms"]
     lines.append(f"  end-to-end latency ms p50={e2e.get('p50')} p99={e2e.get('p99')} "
                  f"max={e2e.get('max')}; run {s['run_s']} s")
+    for pc, n in s["nodes"].items():
+        if n.get("losses"):
+            state = "lost" if n.get("lost") else f"rejoined after {n.get('restarts')} restart(s)"
+            lines.append(f"  PC {pc:>3} {state}: {'; '.join(n['losses'])}")
+        loss = n.get("peer_loss")
+        if loss and (loss.get("degraded") or loss.get("frames_without")):
+            lines.append(f"  PC {pc:>3} degraded frames={loss.get('degraded')} "
+                         f"frames_without={loss.get('frames_without')}")
+    for pc, n in s["nodes"].items():
+        if n.get("post"):
+            lines.append(f"  PC {pc:>3} post: {post_line(n['post'])}")
     return lines
+
+
+def post_line(post: dict[str, Any], limit: int = 300) -> str:
+    """A task's ``post()`` result on one line: its scalar items (``run_folder`` first),
+    lists and mappings summarised by size, cut at ``limit`` characters."""
+    keys = sorted(post, key=lambda k: (k != "run_folder", k))
+    parts = []
+    for key in keys:
+        value = post[key]
+        if isinstance(value, str | int | float | bool) or value is None:
+            parts.append(f"{key}={value}")
+        elif isinstance(value, list | tuple | dict):
+            parts.append(f"{key}=<{len(value)} items>")
+    line = " ".join(parts)
+    return line if len(line) <= limit else line[: limit - 3] + "..."
 

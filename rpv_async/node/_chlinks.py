@@ -13,6 +13,9 @@ the socket and stays as a fallback, ``RPV_LINKS=socket``), built on one
   fault injection);
 * FSS, async data and start-up/completion messages ride control links, one per pair of PCs
   that talk (the higher PC dials the lower).
+
+When a peer that will be restarted is lost (``optional`` + ``restart``), :meth:`reconnect`
+re-opens, in the background, the links that the restarted peer's start-up waits for.
 """
 
 from __future__ import annotations
@@ -154,6 +157,9 @@ class ChannelLinks:
         self.control: dict[int, Link] = {}
         self._sock_path: str | None = None
         self.started = False
+        self._drm_tg: asyncio.TaskGroup | None = None
+        self._reconnects: dict[int, asyncio.Task[None]] = {}
+        self._closing = False
 
     @property
     def refused_count(self) -> int:
@@ -222,8 +228,45 @@ class ChannelLinks:
     async def run_drm(self) -> None:
         """The DRM: one receiver per frame edge, filing complete frames for the DPM."""
         async with asyncio.TaskGroup() as tg:
+            self._drm_tg = tg
             for edge in self.edges:
                 tg.create_task(self._receive(edge), name=f"DRM-{edge.name}")
+            await asyncio.Event().wait()  # stays up: a reconnected edge adds a receiver
+
+    def reconnect(self, pc: int) -> None:
+        """In the background, re-open the links to a lost peer ``pc`` that will restart:
+        the control link if we are the one who dials it (``pc`` < ours) and every frame
+        edge it feeds us, retrying until it listens again (or we close). The restarted
+        node's own start-up waits for exactly these links."""
+        if self._closing or (pc in self._reconnects and not self._reconnects[pc].done()):
+            return
+        self._reconnects[pc] = asyncio.ensure_future(self._reconnect(pc))
+
+    async def _reconnect(self, pc: int) -> None:
+        edges = [e for e in self.edges if e.source.pc == pc]
+        todo: list[_Edge | None] = [*([None] if pc in self.peers and pc < self.pc else []),
+                                    *edges]
+        while todo and not self._closing:
+            edge = todo[0]
+            want: dict[str, Any] = {}
+            if edge is not None:
+                spec = self.conn.output(edge.source)
+                want = {"output": edge.source.output, "input": edge.input_name,
+                        "shape": spec.shape, "dtype": spec.dtype}
+            try:
+                await self._dial(pc, want, edge)
+            except (TransportError, OSError) as exc:  # not back yet (a try: CONNECT_TIMEOUT)
+                log.info("link.reconnect_waiting pc=%d peer=%d error=%s", self.pc, pc, exc)
+                continue
+            except Exception:  # e.g. a refused handshake: keep trying, never kill the node
+                log.exception("link.reconnect_failed pc=%d peer=%d", self.pc, pc)
+                await asyncio.sleep(0.5)
+                continue
+            todo.pop(0)
+            log.info("link.reconnected pc=%d peer=%d link=%s", self.pc, pc,
+                     "control" if edge is None else edge.name)
+            if edge is not None and self._drm_tg is not None:
+                self._drm_tg.create_task(self._receive(edge), name=f"DRM-{edge.name}")
 
     async def _receive(self, edge: _Edge) -> None:
         assert edge.link is not None and edge.link.input is not None
@@ -260,6 +303,9 @@ class ChannelLinks:
             link.send_async(name, value, ts)
 
     async def close(self) -> None:
+        self._closing = True
+        for task in self._reconnects.values():
+            task.cancel()
         await self.ep.aclose(close_timeout=1.0)
         if self._sock_path is not None:
             with contextlib.suppress(FileNotFoundError):

@@ -70,6 +70,7 @@ class _Job:
     skipped: bool = False
     sent: asyncio.Event = field(default_factory=asyncio.Event)
     outcome: str = "processed"
+    held: list[ReceivedFrame] = field(default_factory=list)  # inputs user reads (in_use)
 
 
 class _Processor:
@@ -153,6 +154,7 @@ class _Processor:
         node = self.node
         arrays: dict[str, Any] = {}
         metas: dict[str, Any] = {}
+        missing: dict[str, tuple[str, ...]] = {}
         capture = 0.0
         hops: list[tuple[int, float]] = []
         flags = 0
@@ -178,6 +180,11 @@ class _Processor:
                 numbers = [n for n in range(f, f - ispec.frames, -1) if n in frames]
                 arrays[name] = FrameWindow([pick(n) for n in numbers], numbers)
             due = frames.get(f, [])
+            got = {rf.source for rf in due}
+            absent = tuple(str(s) for s in ispec.sources
+                           if s not in got and node.source_expected(s.pc, f))
+            if absent:
+                missing[name] = absent
             if due:
                 metas[name] = due[0].meta
                 first = min(due, key=lambda rf: rf.meta.capture_ts)
@@ -186,7 +193,7 @@ class _Processor:
                     hops = list(first.meta.hops)
                 for rf in due:
                     flags |= rf.meta.flags & wire.FLAG_INCOMPLETE
-        return Inputs(f, arrays, metas, bool(flags)), capture, hops, flags
+        return Inputs(f, arrays, metas, bool(flags), missing), capture, hops, flags
 
     def prune(self, f: int) -> None:
         """Release frames no ``user`` call will need after frame ``f`` was decided."""
@@ -226,7 +233,17 @@ class _Processor:
         inputs, capture, hops, flags = self.build_inputs(f)
         if self.is_source:
             capture = due  # the camera captured frame f at its vertical sync
-        return _Job(f, fss, due, slots, inputs, capture, hops, flags, arrivals)
+        job = _Job(f, fss, due, slots, inputs, capture, hops, flags, arrivals)
+        # The frames this call reads are protected from pruning from now on, not from when
+        # its task first runs: data_missing prunes right after creating the task, and a
+        # credit returned then let the producer overwrite the input while user read it
+        # (seen as half-old frames behind round-robin workers slower than a frame time).
+        node = self.node
+        job.held = [rf for name, k in self.window.items()
+                    for n in range(f - k + 1, f + 1) for rf in node.store[name].get(n, [])]
+        for rf in job.held:
+            self.in_use[id(rf)] = rf
+        return job
 
     def _user(self, job: _Job) -> None:
         node = self.node
@@ -243,11 +260,7 @@ class _Processor:
     async def run_user(self, job: _Job) -> None:
         """Run ``user`` for ``job`` in the worker thread (raises TaskError on failure)."""
         node = self.node
-        held = [rf for name, k in self.window.items()
-                for n in range(job.frame - k + 1, job.frame + 1)
-                for rf in node.store[name].get(n, [])]
-        for rf in held:
-            self.in_use[id(rf)] = rf
+        held = job.held  # registered in in_use by make_job
         try:
             await node.loop.run_in_executor(
                 node.executor, lambda: node._call("user", self._user, job, frame=job.frame))

@@ -19,7 +19,9 @@ Start-up: every node connects to its peers and reports ``ready`` to the sync PC;
 the sync PC broadcasts an ``epoch`` a little in the future and FSS 0 is due then, so frame 0
 loses nothing. Completion: after its last due frame a node runs ``post`` and reports ``done``;
 when every node has, the sync PC broadcasts ``finish``. A node failure is broadcast as
-``abort`` and fails every node with that node's reason.
+``abort`` and fails every node with that node's reason — except the loss of a node marked
+``optional``, which its peers survive (:mod:`rpv_async.node._peer_loss`: consumers stop
+waiting for it, the FSS is re-routed around it, a restarted one rejoins).
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ from rpv_async.clock import Clock, VsyncClock, monotonic_clock
 from rpv_async.config import Connection, ErrorMode, Plan, build_plan
 from rpv_async.node._chlinks import ChannelLinks
 from rpv_async.node._links import Links, ReceivedFrame
+from rpv_async.node._peer_loss import PeerLoss
 from rpv_async.node._task import AsyncInputs, AsyncValue, TaskDef, resolve_task
 from rpv_async.node._verdict import NodeCounters, Verdict, percentiles
 
@@ -112,7 +115,10 @@ class Node:
         self.me = self.plan.node(pc)
         self.spec = conn.node(pc)
         self.mode = mode or self.me.error_mode
-        self.task = task or resolve_task(self.spec.keyword)
+        # Losses of optional peers (killed camera nodes): degrade instead of failing.
+        self.peer_loss = PeerLoss(self)
+        self.join_frame = 0  # first due frame; later for a restarted node that rejoins
+        self.task = self.peer_loss.wrap(task or resolve_task(self.spec.keyword))
         self.frames = conn.cluster.frames if frames is None else frames
         self.rate = conn.cluster.frame_rate
         self.period = 1.0 / self.rate
@@ -174,7 +180,7 @@ class Node:
     def is_due(self, frame: int) -> bool:
         """Whether this node processes ``frame``: every sync input has a source that sends
         it (a round-robin worker gets every k-th frame; its merger gets them all)."""
-        if frame < 0 or (self.frames and frame >= self.frames):
+        if frame < self.join_frame or (self.frames and frame >= self.frames):
             return False
         if self.me.is_sync and self.task.user is None and not self.spec.outputs:
             return False  # a pure sync PC emits the FSS and is due no frames
@@ -204,10 +210,19 @@ class Node:
     def _fss(self, t: int, due: float) -> None:
         if t <= self.last_fss:
             return  # the same FSS from another predecessor
+        if 0 <= self.last_fss < t - 1 and self.peer_loss.current:
+            # Ticks lost while the FSS was re-routed around lost forwarders: judge their
+            # frames too (each due frame needs its verdict, or the run never completes).
+            log.warning("fss.gap pc=%d ticks=%d..%d", self.pc, self.last_fss + 1, t - 1)
+            for g in range(self.last_fss + 1, t):
+                self._fss(g, due - (t - g) * self.period)
         self.last_fss = t
         now = time.monotonic()
         for pc in self.me.fss_to:
             self.links.send_fss(pc, t, due)
+        for pc in self.peer_loss.extra_fss_to:  # sync PC: nodes whose forwarders are lost
+            self.links.send_fss(pc, t, due)
+        self.peer_loss.on_fss(t)
         self.fss_arrivals[t] = now
         self.fss_late.append(now - due)
         self.dpm.on_fss(t, due, now)
@@ -251,7 +266,7 @@ class Node:
     # -- control messages ---------------------------------------------------------------
     def _on_message(self, pc: int, ev: wire.Fss | wire.AsyncMessage | wire.Control) -> None:
         if isinstance(ev, wire.Fss):
-            if pc in self.me.fss_from:
+            if pc in self.me.fss_from or self.peer_loss.accepts_fss_from(pc):
                 self._fss(ev.t, ev.due)
             return
         if isinstance(ev, wire.AsyncMessage):
@@ -267,6 +282,7 @@ class Node:
             if "t0" in data:  # NTP-style: answer with our clock at receipt
                 self.links.send_control(pc, "clock", {"t0": data["t0"], "t1": time.monotonic()})
             self._check_ready()
+            self.peer_loss.sync_rejoin(pc)  # a lost node that restarted: it joins now
         elif kind == "clock":
             # offset = sync clock - ours, assuming a symmetric path (NTP's estimate).
             t2 = time.monotonic()
@@ -275,7 +291,13 @@ class Node:
             self.clock_rtt = t2 - t0
         elif kind == "epoch":
             if self._epoch is not None and not self._epoch.done():
+                if "join_fss" in data:  # we restarted: due from the join FSS's frame on
+                    self.join_frame = max(0, int(data["join_fss"]) - self.me.lag)
+                    self.due_frames = self._count_due()
+                    log.warning("node.rejoining pc=%d frame=%d", self.pc, self.join_frame)
                 self._epoch.set_result(float(data["epoch"]))
+        elif kind == "rejoined":
+            self.peer_loss.on_rejoined(int(data["pc"]), int(data["frame"]))
         elif kind == "skip":
             for name, ispec in self.spec.inputs.items():
                 if any(s.pc == pc and s.output == data["output"] for s in ispec.sources):
@@ -289,6 +311,9 @@ class Node:
                 self._finish.set_result(None)
         elif kind == "failed":
             reason = f"node {data.get('pc', pc)} failed: {data.get('reason')}"
+            if self.me.is_sync and self.peer_loss.on_lost(int(data.get("pc", pc)), reason):
+                self._check_done()  # an optional node: the others carry on
+                return
             if self.me.is_sync:
                 for other in self.conn.nodes:
                     if other not in (self.pc, pc):
@@ -304,8 +329,13 @@ class Node:
     def _on_lost(self, pc: int, why: str) -> None:
         if self._stopping or (self._finish is not None and self._finish.done()):
             return
-        if self._finished_frames and pc != self.conn.cluster.sync:
+        if self._finished_frames and pc != self.conn.cluster.sync and not self.me.is_sync:
             return  # a peer that finished before us; the sync PC decides the outcome
+        if self.peer_loss.on_lost(pc, why):
+            self._check_done()  # an optional peer: degrade, and do not wait for its done
+            return
+        if self._finished_frames and pc != self.conn.cluster.sync:
+            return
         self._fail(why)
 
     def _check_ready(self) -> None:
@@ -313,7 +343,8 @@ class Node:
             self._all_ready.set()
 
     def _check_done(self) -> None:
-        if self.me.is_sync and set(self._done) >= set(self.conn.nodes):
+        expected = set(self.conn.nodes) - self.peer_loss.gone_now()
+        if self.me.is_sync and set(self._done) >= expected:
             for pc in self.conn.nodes:
                 if pc != self.pc:
                     self.links.send_control(pc, "finish", {})
@@ -406,6 +437,9 @@ class Node:
             s["async_delay_ms"] = percentiles(self.async_delays)
         if self.post_result:
             s["post"] = self.post_result
+        loss = self.peer_loss.summary()
+        if loss is not None:
+            s["peer_loss"] = loss
         return s
 
     def statistics(self) -> dict[str, Any]:
@@ -478,6 +512,9 @@ class Node:
                     tg_clock.append(tg.create_task(self._clock_loop(), name="FSM-clock"))
                 else:
                     self.epoch = await self._race(self._epoch)
+                    if self.frames and self.counters.due >= self.due_frames:
+                        self._finished_frames = True  # rejoined after our last frame
+                        self.all_verdicts.set()
                 progress = tg.create_task(self._progress_loop(), name="progress")
                 dpm = tg.create_task(self.dpm.run(), name="DPM")
                 if self.frames:

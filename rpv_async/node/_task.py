@@ -22,6 +22,7 @@ the built-in tasks of :mod:`rpv_async.tasks`.
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import threading
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
@@ -135,8 +136,40 @@ def resolve_task(keyword: str) -> TaskDef:
         if callable(obj):
             return TaskDef(keyword, obj)
         raise LookupError(f"task {keyword!r}: {attr!r} is not a task or a function")
-    known = ", ".join(sorted(_REGISTRY)) or "none"
-    raise LookupError(f"no task registered under keyword {keyword!r} (known: {known})")
+    tried = _import_task_modules(keyword)
+    with _LOCK:
+        found = _REGISTRY.get(keyword)
+        known = ", ".join(sorted(_REGISTRY)) or "none"
+    if found is not None:
+        return found
+    package = keyword.rpartition(".")[0]
+    hint = (f"; imported {', '.join(tried)}" if tried else
+            f"; no module {package}.nodes or {package}.tasks to import" if package else "")
+    raise LookupError(f"no task registered under keyword {keyword!r}{hint} (known: {known})")
+
+
+def _import_task_modules(keyword: str) -> list[str]:
+    """For a dotted keyword ``pkg.name`` not yet registered: import ``pkg.nodes`` and
+    ``pkg.tasks`` (those that exist; registering is an import side effect), so a config can
+    say ``mocap.capture`` instead of ``mocap.nodes:capture``. Returns what was imported or
+    why an import failed, for the error message."""
+    package, dot, _ = keyword.rpartition(".")
+    if not dot or not all(part.isidentifier() for part in package.split(".")):
+        return []
+    tried: list[str] = []
+    for sub in ("nodes", "tasks"):
+        name = f"{package}.{sub}"
+        try:
+            if importlib.util.find_spec(name) is None:
+                continue
+        except (ImportError, ValueError):
+            continue  # the package itself is missing
+        try:
+            importlib.import_module(name)
+            tried.append(name)
+        except ImportError as exc:
+            tried.append(f"{name} (failed: {exc})")
+    return tried
 
 
 class FrameWindow(tuple):  # type: ignore[type-arg]
@@ -167,15 +200,20 @@ class Inputs(Mapping[str, Any]):
     """Sync inputs of one frame: name → read-only array (or :class:`FrameWindow`).
 
     Attributes: ``frame`` (the due frame number), ``meta`` (name → the due frame's
-    ``FrameMeta``), ``incomplete`` (True when any due input was marked INCOMPLETE upstream).
+    ``FrameMeta``), ``incomplete`` (True when any due input was marked INCOMPLETE upstream),
+    ``missing`` (name → the sources, as ``"PC.output"`` strings in ``from`` order, whose
+    due frame is absent: a gathering input under ``data_missing`` with ``min_sources``
+    proceeds without late cameras, and their items in the tuple are ``None``; inputs with
+    nothing missing are not listed).
     """
 
     def __init__(self, frame: int, arrays: dict[str, Any], meta: dict[str, Any],
-                 incomplete: bool) -> None:
+                 incomplete: bool, missing: dict[str, tuple[str, ...]] | None = None) -> None:
         self.frame = frame
         self._arrays = arrays
         self.meta = meta
         self.incomplete = incomplete
+        self.missing: dict[str, tuple[str, ...]] = missing or {}
 
     def __getitem__(self, name: str) -> Any:
         return self._arrays[name]
@@ -216,6 +254,11 @@ class Outputs(Mapping[str, NDArray[Any]]):
     def cancelled(self) -> bool:
         """True once the node has given up on this frame (poll it in long loops)."""
         return self._cancel.is_set()
+
+    def wait_cancelled(self, timeout: float) -> bool:
+        """Block up to ``timeout`` seconds until the node gives up on this frame; True if it
+        did. One wake-up instead of a polling loop (for tasks that wait for something)."""
+        return self._cancel.wait(max(0.0, timeout))
 
     def send_async(self, name: str, value: Any) -> None:
         """Send ``value`` (an array or a msgpack-able object) on async output ``name``."""

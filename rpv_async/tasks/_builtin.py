@@ -9,7 +9,9 @@ carries (``partial``: the first half is this frame's, ``previous``: an earlier f
 
 Task arguments (``args:`` in the connection file):
 
-* ``rpv.source``: ``pattern: counter`` (the only one).
+* ``rpv.source``: ``pattern: counter`` (default) or ``noise`` (uint8 noise seeded by
+  ``(seed, frame)``, :func:`rpv_async.tasks.examples.noise`; ``seed: [a, b, ..]`` fills
+  ``out[i]`` with camera ``seed[i]``'s noise).
 * ``rpv.sink``: ``feedback: NAME`` sends ``{"frame": f}`` on async output NAME every frame.
 * ``rpv.burn``: ``ms`` per frame, ``frames: [..]`` (default all) or ``first``/``last``,
   ``mode: sleep | spin``, ``cooperative: true`` (stop when ``outputs.cancelled``). It relays
@@ -32,6 +34,7 @@ from numpy.typing import NDArray
 
 from rpv_async.node._task import AsyncInputs, Inputs, Outputs, TaskDef, register
 from rpv_async.node._verdict import percentiles
+from rpv_async.tasks.examples import noise
 
 __all__ = ["check_pattern", "classify", "fill_pattern"]
 
@@ -150,10 +153,26 @@ class _SourceState:
 
 def _source_pre(args: dict[str, Any]) -> _SourceState:
     pattern = args.get("pattern", "counter")
-    if pattern != "counter":
-        raise ValueError(f"rpv.source: unknown pattern {pattern!r} (only 'counter')")
+    if pattern not in ("counter", "noise"):
+        raise ValueError(f"rpv.source: unknown pattern {pattern!r} (counter or noise)")
+    seed = args.get("seed", 0)
+    if not isinstance(seed, int | list):
+        raise ValueError(f"rpv.source: seed must be an integer or a list, got {seed!r}")
     _warm(args)
     return _SourceState(args)
+
+
+def _fill_noise(arr: NDArray[Any], frame: int, seed: int | list[int]) -> None:
+    """Camera ``seed``'s noise of ``frame``; with a list of seeds, ``arr[i]`` is camera
+    ``seed[i]``'s (one array holding what several cameras would send)."""
+    if isinstance(seed, list):
+        if arr.shape[0] != len(seed):
+            raise ValueError(f"rpv.source: {len(seed)} seeds need an output of first "
+                             f"dimension {len(seed)}, got {list(arr.shape)}")
+        for i, s in enumerate(seed):
+            _bytes(arr[i])[...] = noise(s, frame, (arr[i].nbytes,))
+    else:
+        _bytes(arr)[...] = noise(seed, frame, (arr.nbytes,))
 
 
 def _note_async(state: Any, frame: int, async_inputs: AsyncInputs) -> None:
@@ -165,8 +184,12 @@ def _note_async(state: Any, frame: int, async_inputs: AsyncInputs) -> None:
 
 def _source_user(inputs: Inputs, outputs: Outputs, async_inputs: AsyncInputs,
                  state: _SourceState) -> None:
+    noisy = state.args.get("pattern") == "noise"
     for arr in outputs.values():
-        fill_pattern(arr, outputs.frame)
+        if noisy:
+            _fill_noise(arr, outputs.frame, state.args.get("seed", 0))
+        else:
+            fill_pattern(arr, outputs.frame)
     _note_async(state, outputs.frame, async_inputs)
 
 
@@ -341,7 +364,12 @@ def _burn_user(inputs: Inputs, outputs: Outputs, async_inputs: AsyncInputs,
                 return
             if state.spin:
                 continue
-            time.sleep(min(0.001, end - now))
+            # One timed wait, woken early by a cancel: no 1 ms polling, whose wake-ups
+            # compete with the node's event loop for the GIL and the CPU.
+            if state.cooperative:
+                outputs.wait_cancelled(end - now)
+            else:
+                time.sleep(end - now)
     for arr, b, (_, second) in halves:
         if src is not None and src.shape == arr.shape:
             b[second] = _bytes(src)[second]

@@ -1,7 +1,12 @@
 """The node service in one event loop: start-up, FSS routing, refusal of bad peers, failures.
 
 Clusters run at 30 fps for 45 frames (1.5 s) over real Unix sockets in a temporary
-directory. No bound here depends on timing finer than "the run completes".
+directory. No bound here depends on timing finer than "the run completes": the clusters run
+under ``complete_queuing`` (:func:`_load`), so every frame must arrive however loaded the
+machine is — under ``data_missing`` a machine that gives the suite a quarter of a core (seen
+with two suites and a benchmark running on the 2 cores) drops frames, which would hide what
+these tests check. Start-up loss still shows: a frame published before its consumer is
+connected is gone in every mode.
 """
 
 from __future__ import annotations
@@ -16,15 +21,23 @@ from typing import Any
 import pytest
 
 from rpv_async import NodeFailed, wire
-from rpv_async.config import load_connection
+from rpv_async.config import Connection, loads_connection
 from rpv_async.node import Node, TaskDef, invoke, resolve_task
 from rpv_async.testing import run_cluster, short_tmpdir
 
 DATA = Path(__file__).parent / "data" / "node"
 
 
+def _load(name: str) -> Connection:
+    """A data file under complete_queuing (see the module doc)."""
+    text = (DATA / name).read_text()
+    assert "error_mode" not in text
+    return loads_connection(text.replace("frames: 45}", "frames: 45, error_mode: "
+                                         "complete_queuing}"), file=str(DATA / name))
+
+
 async def test_two_nodes_deliver_every_frame_from_frame_zero() -> None:
-    conn = load_connection(DATA / "two_node_small.yaml")
+    conn = _load("two_node_small.yaml")
     results = await run_cluster(conn)
     post = results[2].summary["post"]
     # Start-up loses nothing: the epoch is broadcast only after every node is connected.
@@ -36,7 +49,7 @@ async def test_two_nodes_deliver_every_frame_from_frame_zero() -> None:
 
 
 async def test_fss_from_two_predecessors_is_acted_on_once() -> None:
-    conn = load_connection(DATA / "diamond.yaml")
+    conn = _load("diamond.yaml")
     results = await run_cluster(conn)
     sink = results[4].summary
     assert sink["due"] == 45 and sink["processed"] == 45
@@ -90,7 +103,7 @@ async def _hello(path: str, *, cluster: str, secret: bytes) -> bool:
 
 
 async def test_bad_peers_are_refused_while_real_peers_are_served() -> None:
-    conn = load_connection(DATA / "two_node_small.yaml")
+    conn = _load("two_node_small.yaml")
     outcomes: dict[str, bool] = {}
 
     async def attack(nodes: dict[int, Node]) -> None:
@@ -119,7 +132,7 @@ def _boom(inputs: Any, outputs: Any, async_inputs: Any, state: Any) -> None:
 
 
 async def test_a_task_error_fails_every_node_with_that_nodes_reason() -> None:
-    conn = load_connection(DATA / "two_node_small.yaml")
+    conn = _load("two_node_small.yaml")
     with pytest.raises(BaseExceptionGroup) as info:
         await run_cluster(conn, tasks={2: TaskDef("rpv.sink", _boom)}, timeout=20)
     failures = [e for e in info.value.exceptions if isinstance(e, NodeFailed)]
@@ -136,7 +149,7 @@ async def test_the_socket_fallback_data_plane_delivers_too(
         monkeypatch: pytest.MonkeyPatch) -> None:
     # RPV_LINKS=socket: frames copied over the socket instead of shared-memory channels.
     monkeypatch.setenv("RPV_LINKS", "socket")
-    conn = load_connection(DATA / "two_node_small.yaml")
+    conn = _load("two_node_small.yaml")
     results = await run_cluster(conn)
     post = results[2].summary["post"]
     assert post["frames"] == list(range(45)) and post["pattern_errors"] == 0
@@ -145,7 +158,7 @@ async def test_the_socket_fallback_data_plane_delivers_too(
 async def test_invoke_runs_one_pc_beside_the_others() -> None:
     # The paper's RPV_Invoke: PC 2 runs our own pre/user/post through invoke() (blocking, its
     # own event loop, in a thread); PCs 0 and 1 run in this loop.
-    conn = load_connection(DATA / "two_node_small.yaml")
+    conn = _load("two_node_small.yaml")
     seen: list[int] = []
 
     def pre(args: dict[str, Any]) -> dict[str, Any]:
@@ -161,7 +174,7 @@ async def test_invoke_runs_one_pc_beside_the_others() -> None:
     run_dir = short_tmpdir()
     try:
         invoked = asyncio.create_task(asyncio.to_thread(
-            invoke, conn, "data_missing", None, pre, user, post, {"scale": 2}, pc=2,
+            invoke, conn, "complete_queuing", None, pre, user, post, {"scale": 2}, pc=2,
             secret=b"test-secret", run_dir=run_dir))
         results = await run_cluster(conn, pcs=[0, 1], run_dir=run_dir)
         result = await invoked

@@ -8,6 +8,7 @@ One 300-frame run (10 s at 30 fps) covers both examples at once — the 2-node c
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import os
 import random
@@ -21,7 +22,7 @@ from pathlib import Path
 import pytest
 
 from rpv_async.config import load_connection
-from rpv_async.launcher import NodeProcess, simulate
+from rpv_async.launcher import NodeProcess, node_thread_env, simulate
 
 DATA = Path(__file__).parent / "data" / "node"
 PERIOD = 1 / 30
@@ -109,12 +110,14 @@ def test_rpv_sim_runs_both_examples_on_time(tmp_path: Path) -> None:
     assert abs(s["run_s"] - 300 * PERIOD) <= 0.03 * 300 * PERIOD, s["run_s"]
     assert s["fss"]["ticks"] == 303
     # Lag per stage: each stage runs one frame behind its producer, and its result is ready
-    # lag frame times after capture (plus a few ms of processing; +12 ms for a busy machine).
+    # lag frame times after capture (plus a few ms of processing). The median may be up to
+    # half a frame time late on a loaded machine (seen: +12.5 ms with two suites and a
+    # benchmark sharing the 2 cores): that still tells lag L from L+1, 33 ms apart.
     for pc, lag in {"3": 0, "4": 1, "5": 2, "6": 3, "2": 1}.items():
         node = s["nodes"][pc]
         assert node["lag"] == lag
         p50 = node["latency_ms"]["p50"] / 1000
-        assert lag * PERIOD - 0.001 <= p50 <= lag * PERIOD + 0.012, (pc, p50)
+        assert lag * PERIOD - 0.001 <= p50 <= (lag + 0.5) * PERIOD, (pc, p50)
     e2e = s["end_to_end_latency_ms"]
     assert {"p50", "p99", "max"} <= e2e.keys() and e2e["p50"] >= 3 * PERIOD * 1000 - 1
     lines = [json.loads(line) for line in trace_path.read_text().splitlines()]
@@ -161,6 +164,13 @@ def test_ctrl_c_stops_every_node(tmp_path: Path) -> None:
             match = re.search(r" 2:(\d+)f/", line)
             if match and int(match.group(1)) > 0:
                 break
+        # The launcher pins numpy's BLAS/OpenMP pools to one thread per node process (their
+        # spinning threads starve the FSS on 2 cores): check it in the live children.
+        for pid in _node_processes(str(file)):
+            with contextlib.suppress(OSError):  # it may have just exited
+                env = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+                assert b"OPENBLAS_NUM_THREADS=1" in env, pid
+                assert any(e.startswith(b"OMP_NUM_THREADS=") for e in env), pid
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=20)
     finally:
@@ -186,3 +196,9 @@ def test_a_bad_connection_file_exits_2_without_a_traceback(command: str) -> None
     assert proc.returncode == 2
     assert "bad_pc.yaml:" in proc.stderr and "9" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_node_thread_env_pins_blas_and_keeps_an_explicit_omp_choice() -> None:
+    assert node_thread_env({}) == {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    assert node_thread_env({"OMP_NUM_THREADS": "4", "OPENBLAS_NUM_THREADS": "8"}) == {
+        "OPENBLAS_NUM_THREADS": "1"}

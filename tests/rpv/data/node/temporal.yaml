@@ -5,7 +5,7 @@ nodes:
   0: {keyword: rpv.sync}
   1:
     keyword: rpv.source
-    outputs: {out: {shape: [64], dtype: uint8, distribute: round_robin}}
+    outputs: {out: {shape: [64], dtype: uint8, distribute: round_robin, buffers: 4}}
   2:
     keyword: rpv.burn
     args: {ms: 50}

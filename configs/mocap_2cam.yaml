@@ -13,7 +13,10 @@
 # To replay a recorded session folder (mocap synth -o DIR, or your own footage in that
 # layout) instead of the studio, change ONE line below: `session: null` -> `session: DIR`.
 #
-#   rpv-sim configs/mocap_2cam.yaml
+#   rpv-sim configs/mocap_2cam.yaml    # the adjacent front pair of the six-camera rig
+#
+# At the end PC 7 prints `run_folder=...`: mosaic.mp4, report.md, report.json,
+# points3d.json, points3d.csv, motion.bvh.
 cluster:
   name: mocap2
   frame_rate: 30
@@ -23,13 +26,20 @@ cluster:
 nodes:
   0: {keyword: rpv.sync}
   1: &camera
-    keyword: mocap.nodes:capture   # registered as mocap.capture
+    keyword: mocap.capture
     # The camera index (1-based) is the PC number unless `camera:` is given.
+    # A camera may die mid-run (killed, crashed): the cluster carries on with the others
+    # (the integration node's `min_sources`), restarts it, and re-admits its frames.
+    optional: true
+    restart: true
     args: &studio
       session: null        # a session folder replaces the synthetic studio
       cameras: 2           # studio rig size
       motion: turn         # studio motion: wave, walk, turn, cross, reach
       seed: 0
+      # Render the studio frames before the first FSS, as a camera's capture costs no CPU
+      # (live rendering is ~1.3 ms a frame per camera; false renders each frame at its FSS).
+      prerender: true
     outputs:
       # per point: u, v (px), visible, occluded, confidence, area (px)
       blobs: {shape: [6, 6], dtype: float32}
@@ -39,12 +49,13 @@ nodes:
       visibility: {from: 7.visibility}   # (cameras, 6) predicted visible, 0/1
   2: *camera
   7:
-    keyword: mocap.nodes:integrate   # registered as mocap.integrate
+    keyword: mocap.integrate
     min_sources: 2          # 3-D needs two views: go on with the cameras that arrived
     args:
       <<: *studio
       out: runs/mocap_2cam  # the run folder (also named in the node summary and on stderr)
       mosaic: true
+      mosaic_mode: deferred # kept during the run, composed and encoded after it
       figure: lines         # the fitted figure as lines (capsules cost ~7x more to draw)
     inputs:
       blobs: {from: [1.blobs, 2.blobs]}

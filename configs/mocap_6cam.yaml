@@ -13,23 +13,35 @@
 # To replay a recorded session folder (mocap synth -o DIR, or your own footage in that
 # layout) instead of the studio, change ONE line below: `session: null` -> `session: DIR`.
 #
-#   rpv-sim configs/mocap_6cam.yaml
+#   rpv-sim configs/mocap_6cam.yaml              # ~35 s: 600 frames (20 s) live + set-up
+#   rpv-sim configs/mocap_6cam.yaml --realtime   # nodes under SCHED_FIFO: on a machine that
+#                                                # other work loads too, no frames dropped
+#
+# At the end PC 7 prints `run_folder=...`: mosaic.mp4, report.md, report.json,
+# points3d.json, points3d.csv, motion.bvh. scripts/bench_mocap.py runs 900 frames.
 cluster:
   name: mocap6
   frame_rate: 30
   sync: 0
-  frames: 900
+  frames: 600
   error_mode: data_missing
 nodes:
   0: {keyword: rpv.sync}
   1: &camera
-    keyword: mocap.nodes:capture   # registered as mocap.capture
+    keyword: mocap.capture
     # The camera index (1-based) is the PC number unless `camera:` is given.
+    # A camera may die mid-run (killed, crashed): the cluster carries on with the others
+    # (the integration node's `min_sources`), restarts it, and re-admits its frames.
+    optional: true
+    restart: true
     args: &studio
       session: null        # a session folder replaces the synthetic studio
       cameras: 6           # studio rig size
       motion: turn         # studio motion: wave, walk, turn, cross, reach
       seed: 0
+      # Render the studio frames before the first FSS, as a camera's capture costs no CPU
+      # (live rendering is ~1.3 ms a frame per camera; false renders each frame at its FSS).
+      prerender: true
     outputs:
       # per point: u, v (px), visible, occluded, confidence, area (px)
       blobs: {shape: [6, 6], dtype: float32}
@@ -43,13 +55,14 @@ nodes:
   5: *camera
   6: *camera
   7:
-    keyword: mocap.nodes:integrate   # registered as mocap.integrate
+    keyword: mocap.integrate
     min_sources: 2          # 3-D needs two views: go on with the cameras that arrived
     args:
       <<: *studio
       out: runs/mocap_6cam  # the run folder (also named in the node summary and on stderr)
       mosaic: true
-      mosaic_every: 3       # every 3rd frame (~9 ms each, on a worker thread), played at 10 fps
+      mosaic_every: 3       # every 3rd frame, played at 10 fps
+      mosaic_mode: deferred # kept during the run, composed and encoded after it (~9 ms a frame)
       figure: lines         # the fitted figure as lines (capsules cost ~7x more to draw)
     inputs:
       blobs: {from: [1.blobs, 2.blobs, 3.blobs, 4.blobs, 5.blobs, 6.blobs]}

@@ -21,9 +21,10 @@ Set-up helpers: :func:`make_studio`, :func:`studio_pipeline`, :func:`session_pip
 :func:`run_offline` drives a pipeline over frames and writes a run folder
 (:class:`mocap.report.RunFolder`).
 
-Measured on the studio (6 cameras, all five motions, ``scripts/bench_mocap.py``): the
-integrator costs ~10-15 ms per frame on the shared 2-core machine (fusion ~4 ms, predicted
-views with the figure as occluders ~4 ms, filter and IK well under 1 ms).
+Measured on the studio (6 cameras, the live cluster's ``mocap.integrate`` node, CPU time
+per frame on the shared 2-core machine): the integrator costs ~5 ms (it was ~6.4 ms before
+the depth test of :func:`mocap.fusion.predict_views` kept only the overlapping spheres:
+~1.3 ms instead of ~2.9 ms), of which fusion ~2 ms, filter and IK well under 1 ms.
 
 Units: world metres, Z up; image pixels (OpenCV); time in seconds; NaN = not observed.
 Points are in ``mocap.body.POINT_NAMES`` order.
@@ -368,23 +369,14 @@ def make_studio(cameras: int = 6, motion: str = "turn", seed: int = 0, frames: i
                 **studio: Any) -> Any:
     """A ``mocap.studio.Studio`` for a run.
 
-    Six (or 3-8) cameras: the studio's evenly spaced rig (paper Fig. 16). Two cameras: not
-    the evenly spaced pair (opposite each other, which makes nearly collinear rays for
-    points near the line between them) but the *adjacent* pair of the six-camera rig that
-    sees the subject most frontally at frame 0 (:func:`mocap.fusion.select_pair`), which
-    is the paper's two-camera set-up.
+    Six (or 3-8) cameras: the studio's evenly spaced rig (paper Fig. 16). Two cameras: the
+    studio's two-camera set-up (:func:`mocap.studio.frontal_pair`), the *adjacent* pair of
+    the six-camera rig (60 degrees apart) that sees the subject most frontally at frame 0 --
+    the paper's two-camera set-up, and what ``mocap synth --cameras 2`` writes.
     """
-    from mocap.geometry import CameraGroup
-    from mocap.studio import Studio, default_rig
+    from mocap.studio import Studio
 
-    if cameras != 2:
-        return Studio(cameras=cameras, motion=motion, seed=seed, frames=frames, **studio)
-    probe = Studio(cameras=6, motion=motion, seed=seed, frames=frames, **studio)
-    feet = probe.ground_truth(0).points
-    rig = default_rig(6)
-    pair = select_pair(rig.centers, feet[_LEFT_FOOT], feet[_RIGHT_FOOT]).pair
-    group = CameraGroup([rig[i] for i in sorted(pair)])
-    return Studio(cameras=group, motion=motion, seed=seed, frames=frames, **studio)
+    return Studio(cameras=cameras, motion=motion, seed=seed, frames=frames, **studio)
 
 
 def train_skin(studio: Any, frames: Sequence[int] | None = None) -> Any:

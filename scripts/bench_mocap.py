@@ -10,19 +10,24 @@ nodes wrap) on the synthetic studio, every motion script, against ground truth:
   sectors of 45 degrees, and in every sector at least 90 % of the frames have all six
   points reconstructed with a mean error <= 40 mm.
 
-Cluster (``--cluster``): ``rpv-sim`` on ``configs/mocap_6cam.yaml`` (8 local processes),
-reading the run folder's ``report.json``: dropped frames <= 1 %, capture-to-pose latency
-p99 <= 100 ms. With ``--stop-camera PC --stop-at 300``, that camera goes dark at frame 300
-(the node stays up and sends nothing; a *killed* node process currently makes ``rpv-sim``
-stop the whole cluster) and the share of later frames with a full pose is checked (>= 95 %).
+Live cluster (unless ``--no-cluster``): ``rpv-sim`` on ``configs/mocap_6cam.yaml`` (8 local
+processes), 900 frames at 30 fps, reading the run folder's ``report.json``: dropped frames
+<= 1 %, capture-to-pose latency p99 <= 100 ms; then the same with camera PC 3 killed at frame
+300 (``fail_at``: its process exits abruptly; the config's ``optional: true, restart: true``
+keep the cluster going and start it again) and the share of the later frames with a full
+pose (>= 95 %). ``--realtime`` adds both runs under SCHED_FIFO (``rpv-sim --realtime``),
+whose figures do not depend on what else the shared machine is running.
 
-    .venv/bin/python scripts/bench_mocap.py                 # accuracy, 6 cameras
-    .venv/bin/python scripts/bench_mocap.py --frames 90 --cameras 2
-    .venv/bin/python scripts/bench_mocap.py --cluster --cluster-frames 300
-    .venv/bin/python scripts/bench_mocap.py --skip-accuracy --cluster --stop-camera 3
+Everything goes into one JSON (``--json``, default ``runs/bench/mocap.json``) whose
+``targets`` block holds every issue-10 target figure.
+
+    .venv/bin/python scripts/bench_mocap.py --realtime        # everything (~6 min)
+    .venv/bin/python scripts/bench_mocap.py --quick           # every figure, short runs
+    .venv/bin/python scripts/bench_mocap.py --no-cluster --frames 90 --cameras 2
+    .venv/bin/python scripts/bench_mocap.py --skip-accuracy --cluster-frames 300
 
 Figures are from one run on whatever machine runs it (the project's 2-core box is shared;
-timings are noisy). JSON goes to ``--json`` (default ``runs/bench/mocap.json``).
+timings are noisy).
 """
 
 from __future__ import annotations
@@ -98,8 +103,11 @@ def turn_check(run: dict[str, Any]) -> dict[str, Any]:
         shares.append(round(float(good[mask].mean()), 3) if mask.any() else None)
     covered = float(np.ptp(np.unwrap(run["pans"]))) if len(pans) else 0.0
     ok = all(v is not None and v >= SECTOR_MIN_SHARE for v in shares)
+    # N frames of a full turn sample 360 (N-1)/N degrees of it (the last frame is one step
+    # short of the first): that is "through 360".
+    full_turn = 360.0 * (len(pans) - 1) / max(len(pans), 1) - 0.5
     return {"sector_good_share": shares, "pan_range_deg": round(math.degrees(covered), 1),
-            "tracked_360": bool(ok and math.degrees(covered) >= 359.0)}
+            "tracked_360": bool(ok and math.degrees(covered) >= full_turn)}
 
 
 def bench_accuracy(args: argparse.Namespace) -> dict[str, Any]:
@@ -129,63 +137,155 @@ def bench_accuracy(args: argparse.Namespace) -> dict[str, Any]:
     return result
 
 
-def cluster_config(args: argparse.Namespace, out: Path) -> Path:
+def cluster_config(out: Path, frames: int, fault: dict[int, dict[str, int]] | None,
+                   tag: str) -> Path:
     """configs/mocap_6cam.yaml with the run folder moved under runs/bench and, for the
-    camera-loss run, one camera going dark at a frame (``stop_at``, see mocap.nodes)."""
+    camera-loss runs, fault-injection arguments on some camera PCs (``fail_at``: the
+    process crashes at that frame -- the config's ``optional``/``restart`` let the cluster
+    carry on and start it again; ``stop_at``: the camera goes dark, see mocap.nodes)."""
     text = Path("configs/mocap_6cam.yaml").read_text()
     text = text.replace("out: runs/mocap_6cam", f"out: {out}")
-    if args.stop_camera is not None:
-        anchor = f"  {args.stop_camera}: *camera\n"
+    for pc, extra in (fault or {}).items():
+        anchor = f"  {pc}: *camera\n"
         if anchor not in text:
-            raise SystemExit(f"--stop-camera {args.stop_camera}: not a camera PC of the config")
-        text = text.replace(anchor, (
-            f"  {args.stop_camera}:\n    <<: *camera\n    args:\n      <<: *studio\n"
-            f"      stop_at: {args.stop_at}\n"))
-    path = Path("runs/bench/mocap_6cam_bench.yaml")
+            raise SystemExit(f"camera PC {pc}: not a camera PC of the config")
+        lines = "".join(f"      {k}: {v}\n" for k, v in extra.items())
+        text = text.replace(anchor, f"  {pc}:\n    <<: *camera\n    args:\n      <<: *studio\n"
+                                    f"{lines}")
+    path = out.parent / f"mocap_6cam_{tag}.yaml"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text)
     return path
 
 
-def bench_cluster(args: argparse.Namespace) -> dict[str, Any]:
-    out = Path("runs/bench/mocap_cluster")
-    config = cluster_config(args, out)
-    cmd = [sys.executable, "-m", "rpv_async.cli.sim", str(config), "--frames",
-           str(args.cluster_frames), "--quiet", "--summary-json", "runs/bench/mocap_sim.json"]
-    print(f"  cluster: {' '.join(cmd[2:])}", file=sys.stderr, flush=True)
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=args.cluster_timeout)
+def run_cluster(args: argparse.Namespace, tag: str, *, realtime: bool,
+                fault: dict[int, dict[str, int]] | None = None) -> dict[str, Any]:
+    """One ``rpv-sim`` run of the 6-camera cluster; its figures from the run folder."""
+    frames = args.cluster_frames
+    out = Path(args.work) / f"run_{tag}"
+    config = cluster_config(out, frames, fault, tag)
+    sim_json = Path(args.work) / f"sim_{tag}.json"
+    cmd = [sys.executable, "-m", "rpv_async.cli.sim", str(config), "--frames", str(frames),
+           "--quiet", "--summary-json", str(sim_json)]
+    if realtime:
+        cmd.append("--realtime")
+    print(f"  cluster {tag}: {' '.join(cmd[2:])}", file=sys.stderr, flush=True)
+    start = time.perf_counter()
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=args.cluster_timeout)
+    except subprocess.TimeoutExpired as exc:
+        return {"ok": False, "returncode": None,
+                "stderr": f"timed out after {exc.timeout} s: {str(exc.stderr or '')[-2000:]}"}
+    wall = time.perf_counter() - start
     report_path = out / "report.json"
     if proc.returncode != 0 or not report_path.is_file():
         return {"ok": False, "returncode": proc.returncode, "stderr": proc.stderr[-2000:]}
     report = json.loads(report_path.read_text())
+    sim = json.loads(sim_json.read_text()) if sim_json.is_file() else {}
     expected = report["frames"]["expected"]
     delivered = report["frames"]["delivered"]
     dropped = max(expected - delivered, 0)
+    cpu: dict[str, dict[str, Any]] = {
+        pc: (node.get("task") or {})["cpu"] for pc, node in sim.get("nodes", {}).items()
+        if (node.get("task") or {}).get("cpu")}
     result: dict[str, Any] = {
         "ok": True,
+        "realtime": realtime,
+        "wall_s": round(wall, 1),
         "frames_expected": expected,
         "frames_delivered": delivered,
         "dropped_share": round(dropped / expected, 4) if expected else None,
         "latency_ms": report["latency_ms"],
         "drops": report["drops"],
         "frames_by_contributing_cameras": report["frames_by_contributing_cameras"],
+        "error_3d_median_mm": {k: v["median_mm"] for k, v in
+                               (report.get("error_3d") or {}).get("reconstructed", {}).items()},
+        "mosaic": report.get("mosaic"),
+        "lost": sim.get("lost"),
+        "restarts": {pc: node.get("restarts") for pc, node in sim.get("nodes", {}).items()
+                     if node.get("restarts")},
+        "cpu_ms_per_frame": {pc: c.get("process_cpu_ms_per_frame") for pc, c in cpu.items()},
+        "stage_cpu_ms_per_frame": {pc: c.get("stage_cpu_ms_per_frame") for pc, c in cpu.items()},
         "meets_drop_target": bool(expected and dropped / expected <= 0.01),
         "meets_latency_target": bool((report["latency_ms"]["p99"] or 1e9) <= 100.0),
     }
-    if args.stop_camera is not None:
+    if fault:
+        pc, extra = next(iter(fault.items()))
+        at = int(extra.get("fail_at", extra.get("stop_at", 0)))
         doc = json.loads((out / "points3d.json").read_text())
         posed = {f["frame"] for f in doc["frames"]
                  if all(f[name] is not None for name in POINT_NAMES)}
-        after = range(args.stop_at, expected)
-        before = range(0, min(args.stop_at, expected))
-        result["camera_stopped"] = {
-            "pc": args.stop_camera,
-            "at_frame": args.stop_at,
+        after = range(at, expected)
+        before = range(0, min(at, expected))
+        result["camera_loss"] = {
+            "pc": pc,
+            "how": "killed (os._exit)" if "fail_at" in extra else "dark (stop_at)",
+            "at_frame": at,
             "pose_share_after": round(sum(f in posed for f in after) / max(len(after), 1), 3),
             "pose_share_before": round(sum(f in posed for f in before) / max(len(before), 1), 3),
         }
-        result["meets_camera_loss_target"] = result["camera_stopped"]["pose_share_after"] >= 0.95
+        result["meets_camera_loss_target"] = result["camera_loss"]["pose_share_after"] >= 0.95
     return result
+
+
+def bench_cluster(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    """The live runs: every frame, and one camera killed at ``--kill-at``; each plain and,
+    with ``--realtime``, also under SCHED_FIFO."""
+    modes = [False, True] if args.realtime else [False]
+    runs: dict[str, dict[str, Any]] = {}
+    for realtime in modes:
+        suffix = "_realtime" if realtime else ""
+        runs[f"all{suffix}"] = run_cluster(args, f"all{suffix}", realtime=realtime)
+        fault = {args.kill_camera: {"fail_at": args.kill_at}}
+        runs[f"kill{suffix}"] = run_cluster(args, f"kill{suffix}", realtime=realtime,
+                                            fault=fault)
+    return runs
+
+
+def print_cluster(runs: dict[str, dict[str, Any]]) -> None:
+    print("\nlive cluster (rpv-sim configs/mocap_6cam.yaml, 8 local processes)")
+    for tag, c in runs.items():
+        if not c["ok"]:
+            print(f"  {tag}: failed rc={c['returncode']}\n{c['stderr']}")
+            continue
+        print(f"  {tag}: {c['frames_delivered']}/{c['frames_expected']} frames, dropped "
+              f"{c['dropped_share']:.1%} (<= 1%: {c['meets_drop_target']}); latency p50 "
+              f"{c['latency_ms']['p50']} ms p99 {c['latency_ms']['p99']} ms (p99 <= 100 ms: "
+              f"{c['meets_latency_target']}); by contributing cameras "
+              f"{c['frames_by_contributing_cameras']}")
+        if "camera_loss" in c:
+            s = c["camera_loss"]
+            print(f"      camera PC {s['pc']} {s['how']} at frame {s['at_frame']}: full poses "
+                  f"for {s['pose_share_after']:.1%} of the later frames (before "
+                  f"{s['pose_share_before']:.1%}; >= 95%: {c['meets_camera_loss_target']}); "
+                  f"restarts {c['restarts']}")
+
+
+def targets(result: dict[str, Any]) -> dict[str, Any]:
+    """Issue 10's target figures in one place (None where that part did not run)."""
+    acc = result.get("accuracy") or {}
+    rec = (acc.get("all_motions") or {}).get("reconstructed") or {}
+    runs = result.get("cluster") or {}
+    out: dict[str, Any] = {
+        "error_mm_all_motions": {n: {"median": e["median_mm"], "p95": e["p95_mm"]}
+                                 for n, e in rec.items()},
+        "error_targets_met": acc.get("meets_error_targets"),
+        "turn_tracked_360": (acc.get("turn") or {}).get("tracked_360"),
+        "turn_sector_good_share": (acc.get("turn") or {}).get("sector_good_share"),
+    }
+    for tag, c in runs.items():
+        if not c.get("ok"):
+            out[f"cluster_{tag}"] = "failed"
+            continue
+        entry = {"dropped_share": c["dropped_share"], "latency_p99_ms": c["latency_ms"]["p99"],
+                 "latency_p50_ms": c["latency_ms"]["p50"],
+                 "drop_target_met": c["meets_drop_target"],
+                 "latency_target_met": c["meets_latency_target"]}
+        if "camera_loss" in c:
+            entry["pose_share_after_kill"] = c["camera_loss"]["pose_share_after"]
+            entry["camera_loss_target_met"] = c["meets_camera_loss_target"]
+        out[f"cluster_{tag}"] = entry
+    return out
 
 
 def print_accuracy(res: dict[str, Any]) -> None:
@@ -211,49 +311,57 @@ def print_accuracy(res: dict[str, Any]) -> None:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--quick", action="store_true",
+                   help="short runs (45 frames a motion, 150 of the turn, 300 live frames, "
+                        "kill at 150): a smoke test of every figure, not the targets")
     p.add_argument("--cameras", type=int, default=6)
-    p.add_argument("--frames", type=int, default=150, help="frames per motion (not turn)")
-    p.add_argument("--turn-frames", type=int, default=300, help="frames of the 360-degree turn")
+    p.add_argument("--frames", type=int, default=None, help="frames per motion (not turn; 150)")
+    p.add_argument("--turn-frames", type=int, default=None,
+                   help="frames of the 360-degree turn (300)")
     p.add_argument("--motions", nargs="+", default=list(MOTIONS), choices=MOTIONS)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--mode", choices=("nview", "pair"), default="nview")
-    p.add_argument("--cluster", action="store_true", help="also run the 6-camera cluster")
-    p.add_argument("--cluster-frames", type=int, default=900)
-    p.add_argument("--cluster-timeout", type=float, default=600.0)
-    p.add_argument("--stop-camera", type=int, default=None, metavar="PC",
-                   help="cluster run: this camera PC goes dark at --stop-at")
-    p.add_argument("--stop-at", type=int, default=300, metavar="FRAME")
-    p.add_argument("--skip-accuracy", action="store_true", help="only the cluster run")
+    p.add_argument("--no-cluster", action="store_true", help="skip the live cluster runs")
+    p.add_argument("--cluster-frames", type=int, default=None, help="live frames (900)")
+    p.add_argument("--cluster-timeout", type=float, default=240.0)
+    p.add_argument("--kill-camera", type=int, default=3, metavar="PC",
+                   help="camera PC killed in the camera-loss run (default 3)")
+    p.add_argument("--kill-at", type=int, default=None, metavar="FRAME",
+                   help="frame it is killed at (default 300)")
+    p.add_argument("--realtime", action="store_true",
+                   help="also run the cluster under SCHED_FIFO (rpv-sim --realtime; needs "
+                        "CAP_SYS_NICE): figures free of other work on a shared machine")
+    p.add_argument("--skip-accuracy", action="store_true", help="only the cluster runs")
     p.add_argument("--json", default="runs/bench/mocap.json")
+    p.add_argument("--work", default="runs/bench/mocap_cluster", metavar="DIR",
+                   help="folder for the cluster runs' configs, summaries and run folders "
+                        "(one per concurrent benchmark)")
     args = p.parse_args()
-    result: dict[str, Any] = {}
+    quick = args.quick
+    args.frames = args.frames or (45 if quick else 150)
+    args.turn_frames = args.turn_frames or (150 if quick else 300)
+    args.cluster_frames = args.cluster_frames or (300 if quick else 900)
+    args.kill_at = args.kill_at if args.kill_at is not None else (150 if quick else 300)
+    result: dict[str, Any] = {"quick": quick}
     if not args.skip_accuracy:
         print("bench_mocap: accuracy (offline pipeline on the studio)", file=sys.stderr)
         result["accuracy"] = bench_accuracy(args)
         print_accuracy(result["accuracy"])
-    if args.cluster:
+    if not args.no_cluster:
         result["cluster"] = bench_cluster(args)
-        c = result["cluster"]
-        print("\ncluster (rpv-sim configs/mocap_6cam.yaml):")
-        if c["ok"]:
-            print(f"  frames {c['frames_delivered']}/{c['frames_expected']} delivered, dropped "
-                  f"{c['dropped_share']:.1%} (target <= 1%: {c['meets_drop_target']}); latency "
-                  f"p50 {c['latency_ms']['p50']} ms p99 {c['latency_ms']['p99']} ms "
-                  f"(target p99 <= 100 ms: {c['meets_latency_target']})")
-            print(f"  frames by contributing cameras: {c['frames_by_contributing_cameras']}")
-            if "camera_stopped" in c:
-                s = c["camera_stopped"]
-                print(f"  camera PC {s['pc']} dark from frame {s['at_frame']}: full poses for "
-                      f"{s['pose_share_after']:.1%} of the later frames (before: "
-                      f"{s['pose_share_before']:.1%}; target >= 95%: "
-                      f"{c['meets_camera_loss_target']})")
-        else:
-            print(f"  failed: rc={c['returncode']}\n{c['stderr']}")
+        print_cluster(result["cluster"])
+    result["targets"] = targets(result)
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
+    out.write_text(json.dumps(result, indent=2, default=_plain) + "\n")
     print(f"\nsaved {out}")
     return 0
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON: {type(value).__name__}")
 
 
 if __name__ == "__main__":

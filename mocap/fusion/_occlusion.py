@@ -194,16 +194,30 @@ def predict_views(
     in_image = ((samples[..., 0] >= -0.5) & (samples[..., 0] <= w - 0.5)
                 & (samples[..., 1] >= -0.5) & (samples[..., 1] <= h - 0.5))  # (C, P, S)
     # For each sample of blob j and each sphere q: does q cover it, and how near is q there?
-    offset = samples[:, :, :, None, :] - np.nan_to_num(s_uv)[:, None, None, :, :]  # (C,P,S,Q,2)
-    dist_px = np.sqrt((offset**2).sum(axis=-1))
-    covers = (dist_px <= np.nan_to_num(s_rad_px, nan=-1.0)[:, None, None, :]) & s_ok[
-        :, None, None, :]
-    d = np.nan_to_num(s_depth)[:, None, None, :]
-    rho = dist_px * d / focal[:, None, None, None]
-    surface = d - np.sqrt(np.maximum(s_rad[None, None, None, :] ** 2 - rho**2, 0.0))
+    # Only spheres whose image disk overlaps blob j's can cover one of its samples, and few
+    # of the ~60 do: the test runs on those (camera, blob, sphere) triples alone (~10x less
+    # work than every sample against every sphere).
+    s_rpx = np.nan_to_num(s_rad_px, nan=-1.0)
+    s_uv0 = np.nan_to_num(s_uv)
+    gap = np.sqrt(((np.nan_to_num(uv)[:, :, None, :] - s_uv0[:, None, :, :]) ** 2).sum(axis=-1))
+    reach = np.nan_to_num(radius_px)[:, :, None] + s_rpx[:, None, :]
+    kc, kj, kq = np.nonzero(ok[:, :, None] & s_ok[:, None, :] & (gap <= reach))
+    offset = samples[kc, kj] - s_uv0[kc, kq][:, None, :]  # (K, S, 2)
+    dist_px = np.sqrt((offset**2).sum(axis=-1))  # (K, S)
+    covers = dist_px <= s_rpx[kc, kq][:, None]
+    d = np.nan_to_num(s_depth)[kc, kq][:, None]
+    rho = dist_px * d / focal[kc][:, None]
+    surface = d - np.sqrt(np.maximum(s_rad[kq][:, None] ** 2 - rho**2, 0.0))
     surface = np.where(covers, surface, np.inf)
-    winner = np.argmin(surface, axis=-1)  # (C, P, S) sphere index
-    own = s_own[winner] == np.arange(n)[None, :, None]
+    # Front-most surface per sample among blob j's own spheres and among the others; the
+    # sample is j's when its own surface is in front (the own blob covers all its samples).
+    mine = s_own[kq] == kj
+    n_samples = samples.shape[2]
+    front_own = np.full((c, n, n_samples), np.inf)
+    front_other = np.full((c, n, n_samples), np.inf)
+    np.minimum.at(front_own, (kc[mine], kj[mine]), surface[mine])
+    np.minimum.at(front_other, (kc[~mine], kj[~mine]), surface[~mine])
+    own = front_own <= front_other
     counted = in_image & ok[:, :, None]
     total = counted.sum(axis=-1)
     fraction = np.where(total > 0, (own & counted).sum(axis=-1) / np.maximum(total, 1), 0.0)

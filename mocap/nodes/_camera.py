@@ -9,10 +9,16 @@ Arguments (``args:`` in the connection file; the same block on every node of a c
 - ``camera``: this node's camera, 1-based (default: the node's PC number);
 - ``skin``: a skin model TOML (default: see :func:`mocap.pipeline.session_pipeline`);
 - ``track`` (``mocap.capture`` only, default true): also track and send ``blobs``;
+- ``prerender`` (default false): read every frame of the run before the first FSS (the
+  studio renders ~1.3 ms/frame of CPU, which a real camera does not spend: on a 2-core box
+  running eight nodes that is ~8 ms a frame); the recording is held in memory (320x240
+  YUV422: 154 KB a frame, 138 MB for 900 frames; at most 1 GiB) and costs ~1.8 s of
+  start-up per 1000 frames;
 - fault injection, for the benchmark's camera-loss runs: ``stop_at`` -- from this frame on
   the camera sends nothing (a camera gone dark; the node stays up and tells its consumers
   each frame is skipped); ``fail_at`` -- at this frame the node's process ends abruptly
-  (``os._exit``), as a crashed camera PC would.
+  (``os._exit``), as a crashed camera PC would; a process restarted after that (the
+  configs' ``optional: true, restart: true``) joins later and stays up.
 
 Per frame ``t`` (paced by the FSS): read frame ``t`` of this camera (a session shorter than
 the run wraps round), put it on output ``image`` (YUV422) when the node has one, and -- with
@@ -25,16 +31,19 @@ predicts from its own history.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from mocap.nodes._layout import encode_blobs
+from mocap.nodes._stats import StageClock, at_low_priority, single_threaded
 from mocap.pipeline import RunInput, open_input
 
 __all__ = ["CameraState", "capture_post", "capture_pre", "capture_user", "track2d_user"]
+
+MAX_PRERENDER_BYTES = 1 << 30  # per camera node: 900 frames of 320x240 YUV422 are 138 MB
 
 
 @dataclass
@@ -47,10 +56,13 @@ class CameraState:
     tracker: Any
     track: bool
     fail_at: int | None = None
+    first_frame: int | None = None
     stop_at: int | None = None
     frames_read: int = 0
     predictions_used: int = 0
     tracked: int = 0
+    clock: StageClock = field(default_factory=StageClock)
+    recording: NDArray[np.uint8] | None = None
 
 
 def open_run_input(args: dict[str, Any]) -> RunInput:
@@ -67,7 +79,14 @@ def open_run_input(args: dict[str, Any]) -> RunInput:
 
 
 def capture_pre(args: dict[str, Any]) -> CameraState:
-    """Open the input and this camera's tracker."""
+    """Open the input and this camera's tracker (and prerender), at a low CPU priority:
+    a camera restarted mid-run (``restart: true``) must not take the running nodes' time for
+    its ~2 s of set-up."""
+    single_threaded()
+    return at_low_priority(_open_camera, args)
+
+
+def _open_camera(args: dict[str, Any]) -> CameraState:
     source = open_run_input(args)
     n_cams = len(source.pipeline.cameras)
     camera = int(args.get("camera", args.get("_pc", 1)))
@@ -82,6 +101,7 @@ def capture_pre(args: dict[str, Any]) -> CameraState:
     # first track builds lookup tables (~0.5 s), which would drop the run's first frames.
     tracker.update(source.read(cam, 0))
     tracker.reset()
+    recording = _prerender(source, cam, args) if args.get("prerender") else None
     return CameraState(
         source=source,
         cam=cam,
@@ -90,7 +110,28 @@ def capture_pre(args: dict[str, Any]) -> CameraState:
         track=bool(args.get("track", True)),
         fail_at=None if args.get("fail_at") is None else int(args["fail_at"]),
         stop_at=None if args.get("stop_at") is None else int(args["stop_at"]),
+        clock=StageClock(args.get("_pc")),
+        recording=recording,
     )
+
+
+def _prerender(source: RunInput, cam: int, args: dict[str, Any]) -> NDArray[np.uint8]:
+    """Every frame the run will read, read now (``prerender``, module docstring): a
+    ``(T, H, W, 2)`` read-only array, T = the session's frames, at most the run's."""
+    run_frames = int(args.get("_frames") or source.frames)
+    count = max(1, min(source.frames, run_frames))
+    first = np.asarray(source.read(cam, 0))
+    if count * first.nbytes > MAX_PRERENDER_BYTES:
+        raise ValueError(
+            f"prerender: {count} frames of {first.nbytes} bytes exceed "
+            f"{MAX_PRERENDER_BYTES >> 20} MiB; use fewer frames or prerender: false"
+        )
+    recording = np.empty((count, *first.shape), dtype=np.uint8)
+    recording[0] = first
+    for f in range(1, count):
+        recording[f] = source.read(cam, f)
+    recording.flags.writeable = False
+    return recording
 
 
 def _prediction(
@@ -114,26 +155,36 @@ def _prediction(
 
 
 def _track(state: CameraState, image: NDArray[np.uint8], outputs: Any, async_inputs: Any) -> None:
-    uv, visible = _prediction(state, async_inputs)
-    if uv is not None:
-        state.predictions_used += 1
-    observation = state.tracker.update(image, uv, visible)
-    encode_blobs(observation, outputs["blobs"])
+    with state.clock.stage("track"):
+        uv, visible = _prediction(state, async_inputs)
+        if uv is not None:
+            state.predictions_used += 1
+        observation = state.tracker.update(image, uv, visible)
+        encode_blobs(observation, outputs["blobs"])
     state.tracked += 1
 
 
 def capture_user(inputs: Any, outputs: Any, async_inputs: Any, state: CameraState) -> None:
     """One frame: capture (and track) camera ``state.cam``."""
     frame = int(outputs.frame)
-    if state.fail_at is not None and frame >= state.fail_at:
+    state.clock.frame()
+    if state.first_frame is None:
+        state.first_frame = frame
+    # Only a process that ran before fail_at crashes: one restarted after the crash (optional:
+    # true, restart: true) joins at a later frame and stays up, so the camera is re-admitted.
+    if state.fail_at is not None and state.first_frame < state.fail_at <= frame:
         os._exit(3)  # a crash, not a clean exit: no post, no goodbye to the cluster
     if state.stop_at is not None and frame >= state.stop_at:
         outputs.skip()
         return
-    image = state.source.read(state.cam, frame % state.source.frames)
+    with state.clock.stage("capture"):
+        if state.recording is not None:
+            image = state.recording[frame % len(state.recording)]
+        else:
+            image = state.source.read(state.cam, frame % state.source.frames)
+        if "image" in outputs:
+            outputs["image"][...] = image
     state.frames_read += 1
-    if "image" in outputs:
-        outputs["image"][...] = image
     if state.track and "blobs" in outputs:
         _track(state, image, outputs, async_inputs)
 
@@ -141,6 +192,7 @@ def capture_user(inputs: Any, outputs: Any, async_inputs: Any, state: CameraStat
 def track2d_user(inputs: Any, outputs: Any, async_inputs: Any, state: CameraState) -> None:
     """One frame: track the image on input ``image`` (from a ``mocap.capture`` node)."""
     image = inputs["image"]
+    state.clock.frame()
     if image is None:
         outputs.skip()
         return
@@ -159,4 +211,5 @@ def capture_post(state: CameraState) -> dict[str, Any]:
         "frames_read": state.frames_read,
         "frames_tracked": state.tracked,
         "frames_with_prediction": state.predictions_used,
+        "cpu": state.clock.summary(),
     }

@@ -5,9 +5,12 @@ on a node of its own).
 ``mocap.integrate`` arguments: the input block of :mod:`mocap.nodes._camera` (``session`` or
 ``cameras``/``motion``/``seed``/``frames``: it needs the same calibration, and the ground
 truth when there is one), plus ``mode`` (``nview`` | ``pair``), ``out`` (run folder; absent
-= no files), ``mosaic`` (default true, needs the ``images`` input), ``mosaic_every`` and
-``figure`` (``lines``, the default here because it is cheap enough to draw live, or
-``capsules``).
+= no files), ``mosaic`` (default true, needs the ``images`` input), ``mosaic_every``,
+``mosaic_mode`` (``deferred``, the default: the mosaic frames' images are kept and the video
+is composed and encoded after the last frame, so that the live run spends nothing on it --
+on the 2-core machine the threaded writer cost the integration node ~4 ms a frame and
+doubled its late frames; ``thread``: composed and encoded during the run on a worker
+thread) and ``figure`` (``lines``, the default here, or ``capsules``).
 
 Per frame it takes the gathered ``blobs`` input (one ``(6, 6)`` array per camera, None for a
 camera whose frame did not arrive: with ``min_sources`` the node goes on with those that
@@ -34,6 +37,7 @@ import numpy as np
 from mocap.fusion import Method
 from mocap.nodes._camera import open_run_input
 from mocap.nodes._layout import decode_blobs, encode_pose
+from mocap.nodes._stats import StageClock, single_threaded
 from mocap.pipeline import FrameResult, Integrator, RunInput
 
 __all__ = [
@@ -63,12 +67,15 @@ class IntegrateState:
     absent: list[int] = field(default_factory=list)
     results: list[FrameResult] = field(default_factory=list)
     started: float | None = None
+    clock: StageClock = field(default_factory=StageClock)
+    images_missing: int = 0
 
 
 def integrate_pre(args: dict[str, Any]) -> IntegrateState:
     """Open the calibration (and ground truth) and the integrator; prepare the run folder."""
     from mocap.report import RunFolder
 
+    single_threaded()
     source = open_run_input(args)
     pipe = source.pipeline
     mode = str(args.get("mode", "nview"))
@@ -77,19 +84,24 @@ def integrate_pre(args: dict[str, Any]) -> IntegrateState:
     fps = float(args.get("_frame_rate") or source.fps)
     integrator = Integrator(pipe.cameras, fps=fps, model=pipe.integrator.model,
                             mode=mode)  # type: ignore[arg-type]
-    state = IntegrateState(source=source, integrator=integrator, cameras=list(pipe.cameras))
+    state = IntegrateState(source=source, integrator=integrator, cameras=list(pipe.cameras),
+                           clock=StageClock(args.get("_pc")))
     _warm_up(state)
     state.absent = [0] * len(state.cameras)
     state.expected = int(args.get("_frames") or 0)
     state.node = args.get("_node")
     out = args.get("out")
+    mosaic_mode = str(args.get("mosaic_mode", "deferred"))
+    if mosaic_mode not in ("deferred", "thread"):
+        raise ValueError(f"mosaic_mode: expected 'deferred' or 'thread', got {mosaic_mode!r}")
     if out:
         state.mosaic = bool(args.get("mosaic", True))
         state.mosaic_every = max(1, int(args.get("mosaic_every", 1)))
         state.run = RunFolder(Path(out), state.cameras, fps=fps, model=integrator.model,
                               mosaic=state.mosaic, mosaic_every=state.mosaic_every,
                               figure=str(args.get("figure", "lines")),
-                              threaded_mosaic=True)
+                              threaded_mosaic=mosaic_mode == "thread",
+                              deferred_mosaic=mosaic_mode == "deferred")
     return state
 
 
@@ -119,6 +131,23 @@ def integrate_user(inputs: Any, outputs: Any, async_inputs: Any, state: Integrat
     """One frame: fuse the cameras that arrived, fit, predict, send the prediction back."""
     if state.started is None:
         state.started = time.monotonic()
+    state.clock.frame()
+    with state.clock.stage("integrate"):
+        _integrate(inputs, outputs, state)
+    if state.run is not None:
+        with state.clock.stage("record"):
+            images = None
+            if state.mosaic and "images" in inputs:
+                images = _gathered(inputs["images"], len(state.cameras))
+                present = state.results[-1].present
+                # The two gathers arrive separately: a camera's blobs may be in time when its
+                # image is not (its mosaic tile then says "no frame").
+                state.images_missing += sum(
+                    1 for k, im in enumerate(images[: len(present)]) if im is None and present[k])
+            state.run.add(state.results[-1], images)
+
+
+def _integrate(inputs: Any, outputs: Any, state: IntegrateState) -> None:
     c = len(state.cameras)
     blobs = _gathered(inputs["blobs"], c)
     uv = np.full((c, 6, 2), np.nan)
@@ -141,11 +170,6 @@ def integrate_user(inputs: Any, outputs: Any, async_inputs: Any, state: Integrat
     if capture:
         state.latencies.append(time.monotonic() - capture)
     state.results.append(result)
-    if state.run is not None:
-        images = None
-        if state.mosaic and "images" in inputs:
-            images = _gathered(inputs["images"], c)
-        state.run.add(result, images)
 
 
 def _async_outputs(state: IntegrateState) -> set[str]:
@@ -175,24 +199,52 @@ def _stats(state: IntegrateState) -> Any:
                     drops=drops, latencies_s=list(state.latencies),
                     extra={"input": state.source.label, "mode": state.integrator.mode,
                            "runner": "rpv cluster (mocap.integrate)",
-                           "camera_frames_missing_at_integration": missing})
+                           "camera_frames_missing_at_integration": missing,
+                           "camera_absences": _absences(state, names),
+                           "images_missing_with_blobs": state.images_missing})
+
+
+def _absences(state: IntegrateState, names: list[str], limit: int = 20) -> dict[str, Any]:
+    """Per camera the runs of integrated frames it was absent from, as ``[first, last]``
+    frame numbers (at most ``limit``, then a count): a camera lost and re-admitted shows one
+    run from its loss to its return."""
+    out: dict[str, Any] = {}
+    results = sorted(state.results, key=lambda r: r.frame)
+    for k, name in enumerate(names):
+        runs: list[list[int]] = []
+        was_absent = False  # in the previous integrated frame
+        for r in results:
+            absent = k < len(r.present) and not bool(r.present[k])
+            if absent and was_absent:
+                runs[-1][1] = r.frame
+            elif absent:
+                runs.append([r.frame, r.frame])
+            was_absent = absent
+        if runs:
+            more = [f"... {len(runs) - limit} more"] if len(runs) > limit else []
+            out[name] = runs[:limit] + more
+    return out
 
 
 def integrate_post(state: IntegrateState) -> dict[str, Any]:
     """Write the run folder (when ``out`` was given); report the main figures."""
+    cpu = state.clock.summary()  # before the run folder's files: only the live frames
     state.source.close()
     truth = _truth(state)
     summary: dict[str, Any]
     if state.run is not None:
         summary = state.run.finish(_stats(state), truth)
-        print(f"mocap: run folder {state.run.folder}", file=sys.stderr, flush=True)
+        print(f"mocap: run folder {state.run.folder}: {' '.join(summary.get('files', []))}",
+              file=sys.stderr, flush=True)
     else:
         from mocap.report import summarize
 
         names = [str(getattr(cam, "name", i + 1)) for i, cam in enumerate(state.cameras)]
         summary = summarize(state.results, fps=state.integrator.fps, camera_names=names,
                             stats=_stats(state), ground_truth=truth)
-    return _brief(summary, state)
+    brief = _brief(summary, state)
+    brief["cpu"] = cpu
+    return brief
 
 
 def _truth(state: IntegrateState) -> dict[int, Any] | None:
@@ -211,6 +263,7 @@ def _brief(summary: dict[str, Any], state: IntegrateState) -> dict[str, Any]:
     }
     if state.run is not None:
         brief["run_folder"] = str(state.run.folder)
+        brief["files"] = " ".join(summary.get("files", []))  # one line in rpv-sim's summary
     err = summary.get("error_3d")
     if err:
         brief["error_median_mm"] = {k: v["median_mm"] for k, v in err["reconstructed"].items()}

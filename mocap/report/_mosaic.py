@@ -153,11 +153,19 @@ class MosaicWriter:
             frame time on video); when the worker is ``queue`` frames behind, a frame is
             left out and counted in :attr:`skipped`. The thread is joined by :meth:`close`.
         queue: how many frames may wait for the worker.
+        deferred: keep copies of the frames and compose and encode them all in
+            :meth:`close` (a live run spends only a copy of the images per mosaic frame:
+            ~0.1 ms for six 320x240 YUYV images, against ~9 ms to compose and encode; the
+            cost moves to the end of the run, ~9 ms per frame kept). Frames beyond
+            ``max_deferred_bytes`` of kept images are left out and counted in
+            :attr:`skipped`. Overrides ``threaded``.
+        max_deferred_bytes: the memory the deferred frames may hold.
     """
 
     def __init__(
         self, path: str | Path, cameras: Sequence[Any], fps: float, model: Any = None,
         style: str = "capsules", *, threaded: bool = False, queue: int = 4,
+        deferred: bool = False, max_deferred_bytes: int = 1 << 30,
     ) -> None:
         from mocap.studio import VideoWriter
 
@@ -174,7 +182,10 @@ class MosaicWriter:
         self._queue: _queue.Queue[tuple[Any, ...] | None] | None = None
         self._worker: threading.Thread | None = None
         self._error: BaseException | None = None
-        if threaded:
+        self._deferred: list[tuple[Any, ...]] | None = [] if deferred else None
+        self._deferred_bytes = 0
+        self._max_deferred_bytes = int(max_deferred_bytes)
+        if threaded and not deferred:
             self._queue = _queue.Queue(maxsize=max(1, int(queue)))
             self._worker = threading.Thread(target=self._run, name="mosaic-writer", daemon=True)
             self._worker.start()
@@ -192,7 +203,18 @@ class MosaicWriter:
         predicted_visible: NDArray[np.bool_] | None = None,
     ) -> None:
         """Compose and append one frame (see :func:`compose_mosaic`); threaded, queue a copy
-        of the images (they may be buffers the caller hands back) or skip when behind."""
+        of the images (they may be buffers the caller hands back) or skip when behind;
+        deferred, keep a copy for :meth:`close`."""
+        if self._deferred is not None:
+            size = sum(0 if im is None else int(np.asarray(im).nbytes) for im in images)
+            if self._deferred_bytes + size > self._max_deferred_bytes:
+                self.skipped += 1
+                return
+            self._deferred_bytes += size
+            self._deferred.append((
+                [None if im is None else np.array(im, copy=True) for im in images], result,
+                observations, None if predicted_visible is None else predicted_visible.copy()))
+            return
         if self._queue is None:
             self._write(images, result, observations, predicted_visible)
             return
@@ -226,7 +248,13 @@ class MosaicWriter:
                     self._error = exc
 
     def close(self) -> None:
-        """Finish the file (threaded: after the queued frames are written)."""
+        """Finish the file (threaded: after the queued frames are written; deferred: after
+        composing and encoding the kept frames)."""
+        if self._deferred is not None:
+            jobs, self._deferred = self._deferred, []
+            for job in jobs:
+                self._write(*job)
+            self._deferred_bytes = 0
         if self._worker is not None and self._queue is not None:
             self._queue.put(None)
             self._worker.join()

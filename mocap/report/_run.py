@@ -46,6 +46,9 @@ class RunFolder:
         figure: how the mosaic draws the fitted figure: ``"capsules"`` or ``"lines"``.
         threaded_mosaic: compose and encode the mosaic on a worker thread (live runs; a
             frame is left out of the video when the worker falls behind, and counted).
+        deferred_mosaic: keep the mosaic frames' images and compose and encode them in
+            :meth:`finish` (live runs on few cores: no video work during the run at all;
+            see :class:`~mocap.report.MosaicWriter`). Overrides ``threaded_mosaic``.
     """
 
     def __init__(
@@ -59,6 +62,7 @@ class RunFolder:
         mosaic_every: int = 1,
         figure: str = "capsules",
         threaded_mosaic: bool = False,
+        deferred_mosaic: bool = False,
     ) -> None:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -74,7 +78,7 @@ class RunFolder:
         # Every n-th frame at fps / n: the video plays in real time.
         self._mosaic = (
             MosaicWriter(self.folder / "mosaic.mp4", cameras, self.fps / self._every, model,
-                         figure, threaded=threaded_mosaic)
+                         figure, threaded=threaded_mosaic, deferred=deferred_mosaic)
             if mosaic else None
         )
 

@@ -215,6 +215,21 @@ def render_markdown(summary: Mapping[str, Any]) -> str:
     lines += ["", "## Frames each camera delivered (of the frames integrated)", "",
               "| camera | frames |", "|---|---:|"]
     lines += [f"| {name} | {n} |" for name, n in present.items()]
+    absences = summary.get("camera_absences")
+    if absences:
+        # A camera lost and re-admitted shows one long run, from its loss to its return.
+        lines += ["", "## Runs of integrated frames a camera was absent from", "",
+                  "| camera | first-last frame |", "|---|---|"]
+        for name, runs in absences.items():
+            text = ", ".join(f"{r[0]}-{r[1]}" if isinstance(r, list) else str(r) for r in runs)
+            lines.append(f"| {name} | {text} |")
+    if summary.get("images_missing_with_blobs"):
+        lines += ["", f"Camera images that missed the mosaic while their blobs arrived: "
+                      f"{summary['images_missing_with_blobs']}"]
+    mosaic = summary.get("mosaic")
+    if mosaic:
+        lines += ["", f"Mosaic: {mosaic.get('frames')} frames written, "
+                      f"{mosaic.get('left_out_behind', 0)} left out"]
     lines += ["", "## How each point was obtained", "",
               "| point | " + " | ".join(m.name.lower() for m in Method) + " |",
               "|---|" + "---:|" * len(Method)]

@@ -37,6 +37,7 @@ from mocap.studio._studio import (
     SyntheticSource,
     View,
     default_rig,
+    frontal_pair,
 )
 from mocap.studio._video import (
     DEFAULT_CODEC,
@@ -72,6 +73,7 @@ __all__ = [
     "bgr_to_yuyv",
     "convert_frame",
     "default_rig",
+    "frontal_pair",
     "load_session",
     "open_source",
     "probe_codecs",

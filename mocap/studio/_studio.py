@@ -49,6 +49,7 @@ __all__ = [
     "SyntheticSource",
     "View",
     "default_rig",
+    "frontal_pair",
 ]
 
 MARK_PART = 255
@@ -94,6 +95,20 @@ def default_rig(
         pos = (radius * math.cos(a), radius * math.sin(a), height)
         cams.append(Camera.look_at(f"cam{i + 1:02d}", size, f, pos, target))
     return CameraGroup(cams)
+
+
+def frontal_pair(facing: float = 0.0, **rig: Any) -> CameraGroup:
+    """The two-camera studio: the adjacent pair of the six-camera :func:`default_rig` (60
+    degrees apart) whose bisector is nearest ``facing`` (radians from +X, a subject's pan),
+    i.e. the pair that sees such a subject most frontally -- the paper's two-camera set-up
+    (two cameras opposite each other would make nearly collinear rays). The cameras keep
+    their six-rig names (e.g. ``cam05``, ``cam06``). ``rig``: :func:`default_rig` keywords.
+    """
+    six = default_rig(6, **rig)
+    step = 2.0 * math.pi / 6
+    # Pair (i, i+1) has its bisector at (i + 0.5) * 60 degrees.
+    i = int(math.floor(math.fmod(facing, 2.0 * math.pi) / step)) % 6
+    return CameraGroup([six[i], six[(i + 1) % 6]])
 
 
 @dataclass(frozen=True)
@@ -189,7 +204,8 @@ class Studio:
     """A seeded synthetic motion-capture studio.
 
     Args:
-        cameras: number of cameras of :func:`default_rig` (2-8), or a ``CameraGroup``.
+        cameras: number of cameras of :func:`default_rig` (3-8), or a ``CameraGroup``; 2
+            gives :func:`frontal_pair` for the subject's facing at frame 0.
         motion: a script name of :data:`mocap.studio.MOTIONS` or a motion object with
             ``pose(frame) -> Pose`` and optionally ``joint_positions(frame) -> (J, 3)``
             and ``model`` (e.g. :class:`~mocap.studio.BvhMotion`).
@@ -224,7 +240,6 @@ class Studio:
         self.frames = int(frames)
         if self.frames <= 0 or self.fps <= 0:
             raise ValueError(f"Studio: frames and fps must be positive, got {frames}, {fps}")
-        self.cameras = cameras if isinstance(cameras, CameraGroup) else default_rig(int(cameras))
         rng = np.random.default_rng([self.seed, 1])
         drawn_height = float(rng.uniform(1.55, 1.90))  # always drawn: same looks either way
         h = float(height) if height is not None else drawn_height
@@ -240,6 +255,12 @@ class Studio:
             model = getattr(motion, "model", None)
             if isinstance(model, BodyModel):
                 self.model = model
+        if isinstance(cameras, CameraGroup):
+            self.cameras = cameras
+        elif int(cameras) == 2:
+            self.cameras = frontal_pair(float(self.motion.pose(0).pan))
+        else:
+            self.cameras = default_rig(int(cameras))
         self.segments = self.model.segments
         self.part_names: tuple[str, ...] = tuple(s.name for s in self.segments)
         self._point_parts = tuple(1 + self.part_names.index(n) for n in POINT_NAMES)

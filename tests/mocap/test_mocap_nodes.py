@@ -149,3 +149,60 @@ def test_split_capture_and_track2d_and_a_camera_going_dark() -> None:
         assert present and usable[1]  # the head is found in every frame
     assert capture_post(grab)["frames_tracked"] == 0
     assert capture_post(track)["frames_tracked"] == 2
+
+
+def test_a_camera_absent_for_some_frames_is_counted_and_readmitted(tmp_path: Path) -> None:
+    cams = [capture_pre({**STUDIO, "_pc": pc}) for pc in (1, 2)]
+    integ = integrate_pre({**STUDIO, "out": str(tmp_path / "run"), "_frame_rate": 30.0,
+                           "mosaic_every": 2})
+    gone = {2, 3}  # camera 2's frames 2 and 3 do not arrive (min_sources lets 1 go on)
+    for frame in range(6):
+        blobs: list[Any] = []
+        images: list[Any] = []
+        for k, cam in enumerate(cams):
+            arrays = {"blobs": np.zeros((6, 6), np.float32),
+                      "image": np.zeros((240, 320, 2), np.uint8)}
+            capture_user({}, outputs(frame, arrays, Sent()), AsyncInputs({}), cam)
+            lost = k == 1 and frame in gone
+            blobs.append(None if lost else arrays["blobs"])
+            images.append(None if lost or (k == 0 and frame == 4) else arrays["image"])
+        inputs = Inputs(frame, {"blobs": tuple(blobs), "images": tuple(images)},
+                        {"blobs": FrameMeta(frame, 0.0)}, False)
+        integrate_user(inputs, outputs(frame, {}, Sent()), AsyncInputs({}), integ)
+    brief = integrate_post(integ)
+    # One camera alone triangulates nothing: those two frames have predicted points only.
+    assert brief["frames_by_contributing_cameras"] == {"0": 2, "2": 4}
+    assert brief["cpu"]["frames"] == 6
+    assert set(brief["cpu"]["stage_cpu_ms_per_frame"]) == {"integrate", "record"}
+    report = json.loads((tmp_path / "run" / "report.json").read_text())
+    assert list(report["camera_absences"].values()) == [[[2, 3]]]  # back from frame 4
+    assert report["images_missing_with_blobs"] == 1  # camera 1's image of frame 4
+    assert report["mosaic"]["frames"] == 3  # frames 0, 2, 4 (deferred, written at the end)
+    assert (tmp_path / "run" / "mosaic.mp4").stat().st_size > 0
+    assert "absent from" in (tmp_path / "run" / "report.md").read_text()
+
+
+def test_stage_clock_profile_and_low_priority_set_up(tmp_path: Path,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    import os
+    import pstats
+
+    from mocap.nodes._stats import StageClock, at_low_priority
+
+    monkeypatch.setenv("MOCAP_PROFILE", str(tmp_path / "prof"))
+    clock = StageClock(pc=4)
+    for _ in range(3):
+        clock.frame()
+        with clock.stage("work"):
+            sum(range(20000))
+    summary = clock.summary()
+    assert summary["frames"] == 3 and summary["stage_cpu_ms_per_frame"]["work"] > 0
+    assert summary["process_cpu_ms_per_frame"] >= summary["stage_cpu_ms_per_frame"]["work"]
+    assert pstats.Stats(str(tmp_path / "prof" / "pc4.prof")).total_calls > 0
+
+    # The set-up runs on a thread of its own, lowered; the caller's priority is unchanged.
+    before = os.getpriority(os.PRIO_PROCESS, 0)
+    assert at_low_priority(lambda: os.getpriority(os.PRIO_PROCESS, 0)) >= before
+    assert os.getpriority(os.PRIO_PROCESS, 0) == before
+    with pytest.raises(ValueError, match="boom"):
+        at_low_priority(lambda: (_ for _ in ()).throw(ValueError("boom")))

@@ -126,3 +126,24 @@ def test_mocap_run_refuses_bad_arguments(tmp_path: Path) -> None:
 
     assert main(["run", "--session", str(tmp_path / "missing")]) == 2
     assert main(["run", "--cameras", "1"]) == 2
+
+
+def test_two_camera_studio_is_the_adjacent_frontal_pair_everywhere() -> None:
+    import math
+
+    from mocap.pipeline import make_studio
+    from mocap.studio import Studio, frontal_pair
+
+    for motion in ("turn", "wave", "walk"):
+        a = make_studio(2, motion, 0, 30)
+        b = Studio(cameras=2, motion=motion, seed=0, frames=30)  # what `mocap synth` builds
+        assert [c.name for c in a.cameras] == [c.name for c in b.cameras]
+        c0, c1 = (np.asarray(c.center, dtype=float)[:2] for c in a.cameras)
+        angle = math.degrees(math.acos(c0 @ c1 / (np.linalg.norm(c0) * np.linalg.norm(c1))))
+        assert abs(angle - 60.0) < 1e-6  # adjacent cameras of the six-rig, not opposite
+        # The pair's bisector is within 30 degrees of the subject's facing at frame 0.
+        pan = a.pose(0).pan
+        mid = (c0 + c1) / 2
+        off = math.degrees(abs(math.remainder(math.atan2(mid[1], mid[0]) - pan, 2 * math.pi)))
+        assert off <= 30.0 + 1e-6
+    assert [c.name for c in frontal_pair(math.radians(-90))] == ["cam05", "cam06"]

@@ -10,8 +10,9 @@ capture because the pipeline was full are counted as ``not_captured``). The same
 1x1 grid is the 1-worker baseline, so only the parallelism changes.
 
 On this 2-core machine expect ~1.6-1.9x for 2 workers and no further gain for 4 (the split,
-merge and source nodes share the same cores). The machine is shared: the load average is
-printed with the figures; figures come from one run. Usage::
+merge and source nodes share the same cores). The machine is shared: the load average and
+the cores free before and after each run are printed with the figures; figures come from
+one run. Usage::
 
     python scripts/bench_parallel.py [--json runs/bench/parallel.json] [--workers 1,2,4]
         [--frames 180] [--rate 60] [--rounds 96]
@@ -23,6 +24,7 @@ import argparse
 import json
 import os
 import platform
+import subprocess
 import sys
 import tempfile
 import time
@@ -37,7 +39,22 @@ from rpv_async.testing.layouts import spatial_yaml
 ROOT = Path(__file__).resolve().parent.parent
 
 
+_SPIN = "import time\nend = time.process_time() + 0.25\nwhile time.process_time() < end: pass\n"
+
+
+def free_cores() -> float:
+    """Cores two CPU-bound processes get right now (0.25 s of CPU each / wall time): 2.0 on
+    an idle 2-core machine. Printed beside each figure — other work on the shared cores
+    changes the scaling more than anything in the layout does."""
+    start = time.monotonic()
+    procs = [subprocess.Popen([sys.executable, "-c", _SPIN]) for _ in range(2)]
+    for proc in procs:
+        proc.wait()
+    return round(min(2.0, 0.5 / max(1e-6, time.monotonic() - start - 0.03)), 2)
+
+
 async def _one(k: int, args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
+    free_before = free_cores()
     path = tmp / f"spatial-{k}.yaml"
     path.write_text(spatial_yaml(k, frames=args.frames, frame_rate=args.rate,
                                  rounds=args.rounds, name=f"bench-spatial-{k}"))
@@ -56,6 +73,7 @@ async def _one(k: int, args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
         "not_captured": source["dropped"].get("not_captured", 0),
         "worker_latency_p50_ms": [w["latency_ms"].get("p50") for w in workers],
         "end_to_end_p50_ms": s["end_to_end_latency_ms"].get("p50"),
+        "free_cores": [free_before, free_cores()],
     }
 
 
@@ -87,11 +105,12 @@ def main(argv: list[str] | None = None) -> int:
           f"at {args.rate:g} Hz, load avg {report['load_avg'][0]:.2f}, "
           f"{report['cpus']} cpus")
     print(f"{'workers':>7} {'fps':>7} {'speedup':>7} {'not_capt':>8} {'worker p50 ms':>14} "
-          f"{'e2e p50 ms':>10}")
+          f"{'e2e p50 ms':>10} {'free cores before/after':>23}")
     for r in report["rows"]:
         wl = max((x or 0) for x in r["worker_latency_p50_ms"])
         print(f"{r['workers']:>7} {r['fps']:>7.1f} {r['speedup']:>7.2f} {r['not_captured']:>8} "
-              f"{wl:>14.1f} {r['end_to_end_p50_ms'] or 0:>10.1f}")
+              f"{wl:>14.1f} {r['end_to_end_p50_ms'] or 0:>10.1f} "
+              f"{r['free_cores'][0]:>11.2f}/{r['free_cores'][1]:<11.2f}")
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=2) + "\n")

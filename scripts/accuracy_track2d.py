@@ -13,6 +13,10 @@ Prediction modes (``--mode``):
   constant-velocity extrapolation ``2 p(t-1) - p(t-2)`` of the true 2-D points, and the true
   visibility as the Z-buffer prediction;
 * ``self``: no predictions at all; the tracker predicts from its own past.
+* ``integrator``: the realistic loop: ``mocap.pipeline``'s offline pipeline (studio cameras,
+  skin model trained on the session, the integration node's reprojected 3-D predictions and
+  Z-buffer visibility fed back each frame), so the predictions carry the 3-D errors; the
+  table also gives the prediction's own 2-D error (``pred`` columns) for comparison.
 
 ``--pred-noise S`` adds Gaussian noise of S px to each predicted coordinate, to see how
 much the result leans on the prediction (the feet's search windows are narrow).
@@ -88,11 +92,37 @@ def run_motion(
     return np.array(rows), times
 
 
+def run_motion_integrator(motion: str, frames: int, seed: int) -> tuple[np.ndarray, list[float]]:
+    """Errors ``(frames * 6, 12)``: six tracker errors then six prediction errors (px, -1 =
+    not visible, NaN = not found / no prediction), from the closed loop of the pipeline."""
+    from mocap.pipeline import make_studio, studio_pipeline
+
+    st = make_studio(6, motion, seed, frames)
+    pipe = studio_pipeline(st)
+    rows: list[np.ndarray] = []
+    times: list[float] = []
+    for f in range(frames):
+        images = [st.render(c, f).yuyv for c in range(len(st.cameras))]
+        gt = st.ground_truth(f)
+        t0 = time.perf_counter()
+        pipe.step(f, f / st.fps, images)
+        times.append((time.perf_counter() - t0) * 1e3 / len(images))
+        assert pipe.last_views is not None
+        for c, obs in enumerate(pipe.last_observations):
+            err = np.linalg.norm(obs.positions - gt.uv[c], axis=1)
+            # A point the tracker itself reports not visible (ambiguous) counts as not found.
+            err = np.where(obs.visible, err, np.nan)
+            perr = np.linalg.norm(pipe.last_views.uv[c] - gt.uv[c], axis=1)
+            rows.append(np.where(np.concatenate([gt.visible[c]] * 2),
+                                 np.concatenate([err, perr]), -1.0))
+    return np.array(rows), times
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("--frames", type=int, default=90)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--mode", choices=("feedback", "self"), default="feedback")
+    ap.add_argument("--mode", choices=("feedback", "self", "integrator"), default="feedback")
     ap.add_argument("--motions", default="all", help="comma list, default all scripts")
     ap.add_argument("--pred-noise", type=float, default=0.0,
                     help="Gaussian noise (px, per coordinate) added to the feedback predictions")
@@ -111,12 +141,20 @@ def main() -> int:
           f"seed {args.seed}, mode {args.mode}, prediction noise {args.pred_noise} px")
     print(header)
     for motion in motions:
-        rows, times = run_motion(motion, args.frames, args.seed, args.mode, args.pred_noise)
+        if args.mode == "integrator":
+            rows, times = run_motion_integrator(motion, args.frames, args.seed)
+            for i, name in enumerate(POINT_NAMES):
+                s = _stats(rows[~(rows[:, 6 + i] < 0), 6 + i])
+                print(f"{motion:8s} {'pred ' + name:16s} {s['n']:6d} {s['median_px']:7.2f} "
+                      f"{s['p95_px']:7.2f}")
+            rows = rows[:, :6]
+        else:
+            rows, times = run_motion(motion, args.frames, args.seed, args.mode, args.pred_noise)
         pooled.append(rows)
         all_times += times
         entry: dict[str, Any] = {}
         for i, name in enumerate([*POINT_NAMES, "all"]):
-            err = rows[rows[:, i] >= 0, i] if name != "all" else rows[rows >= 0]
+            err = rows[~(rows[:, i] < 0), i] if name != "all" else rows[~(rows < 0)]
             s = _stats(err)
             entry[name] = s
             if s.get("n"):
@@ -126,8 +164,9 @@ def main() -> int:
         entry["update_ms_median"] = float(np.median(times))
         report["motions"][motion] = entry
     rows = np.concatenate(pooled)
-    overall = {name: _stats(rows[rows[:, i] >= 0, i]) for i, name in enumerate(POINT_NAMES)}
-    overall["all"] = _stats(rows[rows >= 0])
+    # -1 = not visible (not counted); NaN = visible but not found (counted as a miss).
+    overall = {name: _stats(rows[~(rows[:, i] < 0), i]) for i, name in enumerate(POINT_NAMES)}
+    overall["all"] = _stats(rows[~(rows < 0)])
     report["overall"] = overall
     report["update_ms_median"] = float(np.median(all_times))
     for name in [*POINT_NAMES, "all"]:

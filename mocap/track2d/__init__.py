@@ -19,7 +19,7 @@ from ._blobs import (
     sleeve_offset,
 )
 from ._frames import bgr_to_yuyv, to_bgr
-from ._silhouette_points import feet_points, torso_point
+from ._silhouette_points import feet_points, feet_with_doubt, torso_point
 from ._skin import SkinModel, SkinReport
 from ._tracker import POINT_NAMES, Observation2D, Tracker
 
@@ -36,6 +36,7 @@ __all__ = [
     "deform_ellipse",
     "ellipse_points",
     "feet_points",
+    "feet_with_doubt",
     "initial_labelling",
     "moments_in_contour",
     "sleeve_offset",

@@ -94,7 +94,8 @@ class BackgroundModel:
         ).astype(np.uint8)
         self._calls = 0
         self.last_gain: tuple[float, float, float] = (1.0, 1.0, 1.0)
-        ys, xs = np.mgrid[2:h:6, 2:w:6]
+        # A 10-px grid: about 770 samples for 320x240, plenty for a median of gains.
+        ys, xs = np.mgrid[3:h:10, 3:w:10]
         self._grid = (ys.ravel(), xs.ravel())
 
     @property
@@ -199,12 +200,14 @@ class BackgroundModel:
         if self._calls % self.update_every:
             return
         bgr = to_bgr(frame)
+        bg = self.background
+        # One grey level toward the frame, in uint8 throughout (no int16 copies): +1 where
+        # the frame is brighter, -1 where darker, nothing under the dilated person.
+        up = compare(bgr, bg, cv2.CMP_GT)
+        down = compare(bgr, bg, cv2.CMP_LT)
         if silhouette is not None and silhouette.area:
             keep_out = cv2.dilate(silhouette.mask, _KERNEL5, iterations=2)
-            mask = cv2.bitwise_not(keep_out)
-        else:
-            mask = None
-        step = np.sign(bgr.astype(np.int16) - self.background.astype(np.int16))
-        if mask is not None:
-            step *= (mask[:, :, None] > 0).astype(np.int16)
-        self.background = (self.background.astype(np.int16) + step).astype(np.uint8)
+            free = cv2.cvtColor(cv2.bitwise_not(keep_out), cv2.COLOR_GRAY2BGR)
+            up = u8(cv2.bitwise_and(up, free))
+            down = u8(cv2.bitwise_and(down, free))
+        self.background = u8(cv2.subtract(cv2.add(bg, up & 1), down & 1))

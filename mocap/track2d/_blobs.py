@@ -73,16 +73,20 @@ def initial_labelling(
     """
     if len(xy) == 0 or len(predicted) == 0:
         return np.full(len(xy), -1, np.intp)
-    diff = xy[:, None, :] - predicted[None, :, :]
-    d2 = (diff**2).sum(axis=2)
-    d2 = np.where(np.isnan(d2), np.inf, d2)
+    pred = np.asarray(predicted, np.float64)
+    dx = xy[:, 0:1] - pred[None, :, 0]
+    dy = xy[:, 1:2] - pred[None, :, 1]
+    d2 = dx * dx + dy * dy
+    d2[np.isnan(d2)] = np.inf
     if covariances is None:
         cost = d2
     else:
+        # Closed-form 2x2 inverse and determinant (no LAPACK calls, no einsum).
         cov = np.asarray(covariances, np.float64)
-        inv = np.linalg.inv(cov)
-        maha = np.einsum("nki,kij,nkj->nk", diff, inv, diff)
-        cost = np.where(np.isfinite(d2), maha + np.log(np.linalg.det(cov))[None, :], np.inf)
+        a, b, c = cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]
+        det = a * c - b * b
+        maha = (c * dx * dx - 2.0 * b * dx * dy + a * dy * dy) / det
+        cost = np.where(np.isfinite(d2), maha + np.log(det)[None, :], np.inf)
     labels = np.argmin(cost, axis=1)
     rows = np.arange(len(xy))
     labels[~np.isfinite(cost[rows, labels])] = -1

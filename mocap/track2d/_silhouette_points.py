@@ -24,13 +24,15 @@ Coordinates are ROI-local OpenCV pixels ``(x, y)``.
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 from ._cv import compare
 
-__all__ = ["feet_points", "torso_point"]
+__all__ = ["feet_points", "feet_with_doubt", "torso_point"]
 
 
 def torso_point(
@@ -41,6 +43,8 @@ def torso_point(
     hip_cut: float = 4.2,
     neck_cut: float = 0.7,
     radius: float | None = None,
+    median_x: bool = False,
+    lower_from: float = 0.0,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], float, float] | None:
     """Torso centroid ``(2,)``, covariance ``(2, 2)`` and region area from ``silhouette``
     ``(H, W)`` uint8 (0/255); ``None`` for an empty mask.
@@ -57,7 +61,9 @@ def torso_point(
     ``radius`` (px), if given, replaces this frame's largest half-width as the torso's
     radius (for example a median over recent frames; on the studio that did not help, so
     the tracker does not use it). The fourth returned value is this frame's largest
-    half-width.
+    half-width. ``median_x``: the point's x is the region's median column instead of its
+    mean (robust to an arm raised on one side), taken over the region's pixels at least
+    ``lower_from`` radii from the head (below the shoulders, when that leaves 10 pixels).
     """
     frac = (0.6 if head is not None else 0.75) if core_fraction is None else core_fraction
     dist = cv2.distanceTransform(silhouette, cv2.DIST_L2, 3)
@@ -81,100 +87,214 @@ def torso_point(
     ys, xs = np.nonzero(region)
     if len(xs) == 0:
         return None
-    pts = np.stack([xs, ys], axis=1).astype(np.float64)
-    keep = np.ones(len(pts), bool)
+    # 1-D coordinate arrays and plain sums: a few thousand pixels, so the cost is in the
+    # number of numpy temporaries, not the arithmetic.
+    fx = xs.astype(np.float64)
+    fy = ys.astype(np.float64)
+    keep: NDArray[np.bool_] | None = None
+    lower: NDArray[np.bool_] | None = None
     if head is not None and np.isfinite(head).all():
-        h = np.asarray(head, np.float64)
-        centre = pts.mean(axis=0)
+        hx, hy = float(head[0]), float(head[1])
+        cx, cy = float(fx.mean()), float(fy.mean())
+        dx, dy = fx - hx, fy - hy
         for _ in range(2):
-            axis = centre - h
-            norm = float(np.hypot(*axis))
+            ax, ay = cx - hx, cy - hy
+            norm = math.hypot(ax, ay)
             if norm < 1e-6:
                 break
-            along = (pts - h) @ (axis / norm)
+            along = dx * (ax / norm) + dy * (ay / norm)
             sel = (along <= hip_cut * peak) & (along >= neck_cut * peak)
-            if sel.sum() < 10:
+            n_sel = int(np.count_nonzero(sel))
+            if n_sel < 10:
                 break
             keep = sel
-            centre = pts[keep].mean(axis=0)
-    sel_pts = pts[keep]
-    mean = sel_pts.mean(axis=0)
-    d = sel_pts - mean
-    cov = d.T @ d / len(sel_pts)
-    return mean, cov + np.eye(2) / 12.0, float(len(sel_pts)), frame_peak
+            cx, cy = float(fx[sel].sum()) / n_sel, float(fy[sel].sum()) / n_sel
+            lower = sel & (along >= lower_from * peak)
+    sx, sy = (fx, fy) if keep is None else (fx[keep], fy[keep])
+    n = len(sx)
+    mean = np.array([sx.sum() / n, sy.sum() / n])
+    if median_x:
+        # An arm raised beside the shoulder widens the region on one side only; the median
+        # column of the part below the shoulders is not pulled by it (the torso itself is
+        # left-right symmetric).
+        low_x = fx[lower] if lower is not None and np.count_nonzero(lower) >= 10 else sx
+        mean[0] = float(np.median(low_x))
+    ex, ey = sx - mean[0], sy - mean[1]
+    cov = np.array([[ex @ ex, ex @ ey], [ex @ ey, ey @ ey]]) / n
+    return mean, cov + np.eye(2) / 12.0, float(n), frame_peak
+
+
+def _foot_in(
+    fx: NDArray[np.float64], fy: NDArray[np.float64], fh: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    """Centroid, covariance and count of the pixels ``(fx, fy)`` within ``fh`` of their
+    lowest row (the foot is the lowest part of its leg)."""
+    foot = fy >= fy.max() - fh
+    px, py = fx[foot], fy[foot]
+    mean = np.array([px.mean(), py.mean()])
+    dx, dy = px - mean[0], py - mean[1]
+    cov = np.array([[dx @ dx, dx @ dy], [dx @ dy, dy @ dy]]) / len(px) + np.eye(2) / 12
+    return mean, cov, float(len(px))
+
+
+def _window_feet(
+    fx: NDArray[np.float64],
+    fy: NDArray[np.float64],
+    pred: NDArray[np.float64],
+    hw: float,
+    fh: float,
+    wanted: tuple[int, ...] = (0, 1),
+) -> list[tuple[NDArray[np.float64], NDArray[np.float64], float] | None]:
+    """The window method inside one blob: per predicted foot, the pixels within ``hw``
+    (x) and ``1.5 hw`` (y) of its prediction, shared by the nearer prediction where the
+    windows overlap, and the foot from their lowest rows."""
+    near = [
+        (np.abs(fx - p[0]) <= hw) & (np.abs(fy - p[1]) <= 1.5 * hw)
+        if np.isfinite(p).all() and i in wanted
+        else np.zeros(len(fx), bool)
+        for i, p in enumerate(pred)
+    ]
+    both = near[0] & near[1]
+    if both.any():
+        closer_left = np.hypot(fx - pred[0, 0], fy - pred[0, 1]) <= np.hypot(
+            fx - pred[1, 0], fy - pred[1, 1]
+        )
+        near[0] = near[0] & (~both | closer_left)
+        near[1] = near[1] & (~both | ~closer_left)
+    return [_foot_in(fx[sel], fy[sel], fh) if sel.any() else None for sel in near]
 
 
 def feet_points(
     silhouette: NDArray[np.uint8],
     predicted: NDArray[np.floating] | None,
     body_height: float,
-    *,
-    window: float = 0.045,
-    foot_height: float = 0.085,
-    iterations: int = 1,
+    **options: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Left and right foot from ``silhouette`` ``(H, W)`` uint8.
-
-    Args:
-        predicted: ``(2, 2)`` predicted (left, right) foot positions, NaN rows unknown.
-        body_height: the person's height in pixels (the bounding-box height); window
-            sizes are fractions of it.
-        window: half-width/half-height of the search window around a prediction.
-        foot_height: height of the foot region above the lowest row.
-        iterations: passes; each later pass centres the windows on the feet just found
-            (a mean shift). One by default: on the studio, with 3 px noise on the
-            predictions, a second pass did not help (median 2.21 -> 2.16 px, p95 5.9 ->
-            6.4 px).
+    """Left and right foot from ``silhouette`` ``(H, W)`` uint8; see :func:`feet_with_doubt`
+    (a foot it marks ambiguous is returned here as not found: NaN, area 0).
 
     Returns ``(positions (2, 2) NaN = not found, covariances (2, 2, 2), areas (2,))``.
     """
-    pos = np.full((2, 2), np.nan)
-    covs = np.full((2, 2, 2), np.nan)
-    areas = np.zeros(2)
-    ys, xs = np.nonzero(silhouette)
-    if len(ys) == 0:
-        return pos, covs, areas
-    hw = max(3.0, window * body_height)
-    fh = max(2.0, foot_height * body_height)
-    pred = np.full((2, 2), np.nan) if predicted is None else np.asarray(predicted, np.float64)
-    if np.isnan(pred).any():
-        # Split the bottom rows at their median column; facing the camera, left is right.
-        low = ys >= ys.max() - 2 * fh
-        bx, by = xs[low], ys[low]
-        split = float(np.median(bx))
-        right_side = bx >= split
-        guess = np.full((2, 2), np.nan)
-        for i, side in enumerate((right_side, ~right_side)):
-            if side.any():
-                guess[i] = (bx[side].mean(), by[side].mean())
-        pred = np.where(np.isnan(pred), guess, pred)
-    fx, fy = xs.astype(np.float64), ys.astype(np.float64)
-    for _ in range(max(1, iterations)):
-        near = [
-            (np.abs(fx - p[0]) <= hw) & (np.abs(fy - p[1]) <= 1.5 * hw)
-            if np.isfinite(p).all()
-            else np.zeros(len(fx), bool)
-            for p in pred
-        ]
-        both = near[0] & near[1]
-        if both.any():
-            closer_left = np.hypot(fx - pred[0, 0], fy - pred[0, 1]) <= np.hypot(
-                fx - pred[1, 0], fy - pred[1, 1]
-            )
-            near[0] = near[0] & (~both | closer_left)
-            near[1] = near[1] & (~both | ~closer_left)
-        for i in range(2):
-            sel = near[i]
-            if not sel.any():
-                continue
-            px, py = fx[sel], fy[sel]
-            foot = py >= py.max() - fh
-            px, py = px[foot], py[foot]
-            pos[i] = (px.mean(), py.mean())
-            dx, dy = px - pos[i, 0], py - pos[i, 1]
-            covs[i] = np.array([[dx @ dx, dx @ dy], [dx @ dy, dy @ dy]]) / len(px) + np.eye(2) / 12
-            areas[i] = len(px)
-        # Re-centre the windows on the feet found: less weight on the prediction.
-        pred = np.where(np.isfinite(pos), pos, pred)
+    pos, covs, areas, ambiguous = feet_with_doubt(silhouette, predicted, body_height, **options)
+    pos[ambiguous] = np.nan
+    covs[ambiguous] = np.nan
+    areas[ambiguous] = 0.0
     return pos, covs, areas
 
+
+def feet_with_doubt(
+    silhouette: NDArray[np.uint8],
+    predicted: NDArray[np.floating] | None,
+    body_height: float,
+    *,
+    window: float = 0.045,
+    foot_height: float = 0.085,
+    band: float = 0.16,
+    overlap: float = 0.035,
+    side_by_side: float = 2.0,
+) -> tuple[
+    NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]
+]:
+    """Left and right foot from ``silhouette`` ``(H, W)`` uint8.
+
+    The silhouette's lowest ``band`` (times ``body_height``) rows are split into connected
+    components (the *foot blobs*; the legs apart, each foot and shank is one). A foot is
+    the centroid of its blob's pixels within ``foot_height`` of the blob's lowest row.
+
+    * Two (or more) blobs: the two largest, matched to the predictions (the pairing with
+      the smaller summed distance; without predictions, facing the camera, the left foot
+      is the one on the image's right). The two labels never share a blob here.
+    * One blob (feet together, or one behind the other in a side view): when the two
+      predictions are within ``overlap`` (times ``body_height``) of each other both feet
+      get the one foot point of the window (below) around their mean. When they lie side by side in the
+      image (``|dx| >= side_by_side * |dy|``) the blob is split between them by the window
+      method. Otherwise one is above the other (a side or diagonal view: the higher one is
+      the farther foot, whose lower part the nearer foot hides, and a window around it
+      catches the nearer foot's sole): the nearer (lower) foot is measured, the farther
+      gets the window method's estimate but is marked *ambiguous*, so that the tracker
+      reports it not visible and the integration node drops this view for it instead of
+      getting both labels on one foot.
+
+    The window method: pixels within ``window * body_height`` (x) and 1.5 times that (y)
+    of a prediction, shared by the nearer prediction where windows overlap, the foot from
+    their lowest rows. Without predictions the bottom rows are split at their median
+    column.
+
+    Args:
+        predicted: ``(2, 2)`` predicted (left, right) foot positions, NaN rows unknown.
+        body_height: the person's height in pixels (the bounding-box height).
+
+    Returns ``(positions (2, 2) NaN = not found, covariances (2, 2, 2), areas (2,),
+    ambiguous (2,) bool)``.
+    """
+    pos = np.full((2, 2), np.nan)
+    ambiguous = np.zeros(2, bool)
+    covs = np.full((2, 2, 2), np.nan)
+    areas = np.zeros(2)
+    rows = np.flatnonzero(silhouette.any(axis=1)) if silhouette.size else np.zeros(0, np.intp)
+    if len(rows) == 0:
+        return pos, covs, areas, ambiguous
+    hw = max(3.0, window * body_height)
+    fh = max(2.0, foot_height * body_height)
+    y_low = int(rows[-1])
+    y_top = max(0, y_low - int(round(max(2 * fh, band * body_height))) + 1)
+    strip = np.ascontiguousarray(silhouette[y_top : y_low + 1])
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(strip, connectivity=8)
+    order = np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1
+    biggest = float(stats[order[0], cv2.CC_STAT_AREA]) if n > 1 else 0.0
+    # A blob is a foot only if it is not a speck next to the other (noise, a shoelace gap).
+    blobs = [int(k) for k in order[:2] if stats[k, cv2.CC_STAT_AREA] >= max(6.0, 0.12 * biggest)]
+    pixels = []
+    for k in blobs:
+        ys, xs = np.nonzero(labels == k)
+        pixels.append((xs.astype(np.float64), (ys + y_top).astype(np.float64)))
+    pred = np.full((2, 2), np.nan) if predicted is None else np.asarray(predicted, np.float64)
+    known = np.isfinite(pred).all(axis=1)
+    result: list[tuple[NDArray[np.float64], NDArray[np.float64], float] | None] = [None, None]
+    if len(pixels) >= 2:
+        feet = [_foot_in(fx, fy, fh) for fx, fy in pixels]
+        if known.all():
+            d = [[float(np.hypot(*(feet[j][0] - pred[i]))) for j in range(2)] for i in range(2)]
+            swap = d[0][1] + d[1][0] < d[0][0] + d[1][1]
+        elif known.any():
+            i = int(np.flatnonzero(known)[0])
+            d_i = [float(np.hypot(*(f[0] - pred[i]))) for f in feet]
+            swap = (d_i[1] < d_i[0]) == (i == 0)
+        else:
+            swap = feet[0][0][0] < feet[1][0][0]  # left foot on the image's right
+        result = [feet[1], feet[0]] if swap else [feet[0], feet[1]]
+    elif len(pixels) == 1:
+        fx, fy = pixels[0]
+        if not known.any():
+            # No predictions: split the bottom rows at their median column.
+            low = fy >= fy.max() - 2 * fh
+            split = float(np.median(fx[low]))
+            guess = np.full((2, 2), np.nan)
+            for i, side in enumerate((fx >= split, fx < split)):
+                if (side & low).any():
+                    guess[i] = (fx[side & low].mean(), fy[side & low].mean())
+            pred = guess
+            result = _window_feet(fx, fy, pred, hw, fh)
+        elif not known.all():
+            result = _window_feet(fx, fy, pred, hw, fh)
+        else:
+            dx, dy = np.abs(pred[0] - pred[1])
+            if np.hypot(dx, dy) <= overlap * body_height:
+                # Predicted on top of each other: one foot point for both.
+                mid = np.repeat(pred.mean(axis=0, keepdims=True), 2, axis=0)
+                one = _window_feet(fx, fy, mid, hw, fh, wanted=(0,))[0]
+                result = [one, one]
+                # Not flagged: flagging both (this view cannot tell which foot it is) fixed
+                # the end of the studio's turn but let the feet swap for good in `walk`,
+                # where they pass each other in the side views.
+            elif dx >= side_by_side * dy:
+                result = _window_feet(fx, fy, pred, hw, fh)
+            else:
+                # Both windows, so the pixels nearer the farther foot's prediction stay out
+                # of the nearer foot; then the farther is dropped.
+                result = _window_feet(fx, fy, pred, hw, fh)
+                ambiguous[int(np.argmin(pred[:, 1]))] = True
+    for i, r in enumerate(result):
+        if r is not None:
+            pos[i], covs[i], areas[i] = r
+    return pos, covs, areas, ambiguous

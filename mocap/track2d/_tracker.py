@@ -6,9 +6,16 @@
 2. skin likelihood (eqs. 1-2) inside the bounding box only, masked by the silhouette;
 3. skin blobs for head and hands: initial labelling by proximity to the predicted positions,
    deformable ellipse (eq. 4), centroid inside the deformed contour;
-4. torso centroid and feet from the silhouette (:mod:`._silhouette_points`), the torso
-   averaged with a point placed from the head blob by body proportions;
-5. occlusion: a blob predicted invisible keeps its initial ellipse and is flagged.
+4. feet and torso from the silhouette (:mod:`._silhouette_points`): the feet as the
+   connected blobs of the silhouette's lowest band matched to the predictions (never both
+   labels on one blob unless predicted together); the torso's offset across the
+   head-to-feet line from the silhouette's torso region (averaged with a point placed from
+   the head blob by body proportions), its position along that line a fixed fraction of
+   the way from the head to the feet;
+5. occlusion: a blob predicted invisible keeps its initial ellipse and is flagged;
+6. doubt: a point found but unreliable in this view (the farther of two feet one behind
+   the other, a head with an arm across it) is reported not ``visible``, so the
+   integration node leaves this view out for it.
 
 Predictions come from the integration node (reprojected 3-D positions and Z-buffer
 visibility); where none are given the tracker predicts from its own last two positions
@@ -40,7 +47,7 @@ from ._blobs import (
 )
 from ._cv import compare, u8
 from ._frames import to_bgr
-from ._silhouette_points import feet_points, torso_point
+from ._silhouette_points import feet_with_doubt, torso_point
 from ._skin import SkinModel
 
 __all__ = ["POINT_NAMES", "Observation2D", "Tracker"]
@@ -70,8 +77,10 @@ class Observation2D:
         areas: ``(6,)`` pixels behind each point (0 when not found).
         confidence: ``(6,)`` in ``[0, 1]``: for skin blobs the share of contour points that
             found a colour boundary; 1 for silhouette points that were found; lower for
-            occluded blobs; 0 when not found.
-        visible: ``(6,)`` bool, found and not occluded.
+            occluded blobs and for a foot hidden behind the other (0.3); 0 when not found.
+        visible: ``(6,)`` bool, found, not occluded, and not judged unreliable in this
+            view (the farther of two feet one behind the other, a head with an arm
+            across it): the points the integration node should use.
         occluded: ``(6,)`` bool, predicted occluded: position from the initial ellipse.
         contours: six ``(M, 2)`` float32 outlines in image pixels, for display (empty when
             not found; skin blobs only).
@@ -97,6 +106,28 @@ class Observation2D:
         )
 
 
+def _covered_fraction(
+    sil: NDArray[np.uint8], skin: NDArray[np.uint8], mean: NDArray[np.float64],
+    cov: NDArray[np.float64],
+) -> float:
+    """Share of the silhouette inside the 2-sigma ellipse of ``(mean, cov)`` that is not
+    skin: an arm or sleeve across the face leaves clothing inside the head's ellipse (the
+    labelled skin on both sides of it still spans the whole head)."""
+    poly = ellipse_points(mean, cov, 16)[0]
+    h, w = sil.shape
+    x0, y0 = max(int(poly[:, 0].min()), 0), max(int(poly[:, 1].min()), 0)
+    x1, y1 = min(int(poly[:, 0].max()) + 2, w), min(int(poly[:, 1].max()) + 2, h)
+    if x1 <= x0 or y1 <= y0:
+        return 0.0
+    canvas = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    cv2.fillPoly(canvas, [np.round((poly - (x0, y0)) * 16).astype(np.int32)], 255, cv2.LINE_8, 4)
+    body = cv2.countNonZero(cv2.bitwise_and(canvas, sil[y0:y1, x0:x1]))
+    if body == 0:
+        return 0.0
+    bare = cv2.countNonZero(cv2.bitwise_and(canvas, skin[y0:y1, x0:x1]))
+    return float(max(body - bare, 0) / body)
+
+
 class Tracker:
     """Stateful 2-D tracker for one camera.
 
@@ -115,11 +146,25 @@ class Tracker:
             :func:`~mocap.track2d.sleeve_offset`).
         head_to_torso: distance from the head centre to a second torso estimate, in head
             radii; the torso point is the mean of it and the silhouette's torso region
-            (0 = the region alone). The body model puts the torso
-            centroid 0.235 h below the head centre and gives the head a radius of 0.046 h
-            (ratio 5.1; the synthetic studio measures 5.13 from the tracked head blobs).
+            (0 = the region alone). The body model puts the torso centroid 0.235 h below
+            the head centre and gives the head a radius of 0.046 h (ratio 5.1); the
+            tracked head blob is a little smaller than the head (its shaded rim is not
+            skin), and against the studio's truth 5.5 fits best (torso median 2.34 ->
+            1.93 px with the integration node's predictions).
         radius_frames: the head radius used as that scale is the median over this many
             recent frames in which the head was seen whole.
+        torso_median_x: the torso region's x is its median column (an arm raised on one
+            side does not pull it), else its mean.
+        torso_agree: the head-scale estimate is used only within this many torso radii
+            (the largest silhouette half-width) of the region's point.
+        torso_fraction: the torso's position along the line from the head centre to the
+            feet's midpoint (0 = off). The projected 3-D torso centroid lies 0.268 of the
+            way on the studio's ground truth, s.d. under a pixel over all motions.
+        torso_across: weight of the estimate's offset across that line (1 = all of it).
+        head_cover: a head whose 2-sigma ellipse holds more than this share of non-skin
+            silhouette (an arm or sleeve across the face) is reported not visible.
+        torso_lower_from: the median column is taken over the region's pixels at least
+            this many torso radii below the head (0 = the whole region).
     """
 
     def __init__(
@@ -133,8 +178,14 @@ class Tracker:
         update_background: bool = True,
         coast_frames: int = 5,
         sleeve_correction: bool = True,
-        head_to_torso: float = 5.1,
+        head_to_torso: float = 5.5,
         radius_frames: int = 15,
+        torso_median_x: bool = True,
+        torso_agree: float = 1.0,
+        torso_fraction: float = 0.268,
+        torso_across: float = 1.0,
+        head_cover: float = 0.28,
+        torso_lower_from: float = 0.0,
     ) -> None:
         self.skin_model = skin_model
         self.background = background
@@ -146,6 +197,13 @@ class Tracker:
         self.sleeve_correction = sleeve_correction
         self.head_to_torso = head_to_torso
         self.radius_frames = max(1, radius_frames)
+        self.torso_median_x = torso_median_x
+        self.torso_agree = torso_agree
+        self.torso_fraction = torso_fraction
+        self.torso_across = torso_across
+        self.head_cover = head_cover
+        self.torso_lower_from = torso_lower_from
+        self.last_head_cover = 0.0
         self.reset()
 
     def reset(self) -> None:
@@ -203,6 +261,7 @@ class Tracker:
         sil_roi: NDArray[np.uint8],
         head: NDArray[np.float64],
         head_cov: NDArray[np.float64] | None,
+        feet: NDArray[np.float64] | None = None,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], float] | None:
         """Torso point (ROI px), covariance and area; see :mod:`._silhouette_points`.
 
@@ -210,9 +269,38 @@ class Tracker:
         then the torso sits ``head_to_torso`` head radii from the head centre along the
         axis toward the silhouette's torso region (body proportions), which is steadier
         than the region's own centroid when arms fold over the chest or legs close.
+
+        ``feet`` ``(2, 2)`` (ROI px, NaN rows unknown): with both feet and the head known,
+        the torso's position *along* the head-to-feet line is fixed by body proportions
+        (``torso_fraction`` of the way from the head centre to the feet's midpoint), and
+        only its offset *across* that line comes from the estimate above (a leaning body,
+        feet apart sideways).
         """
+        est = self._torso_estimate(sil_roi, head, head_cov)
+        if est is None or feet is None or self.torso_fraction <= 0:
+            return est
+        if not (np.isfinite(head).all() and np.isfinite(feet).all()):
+            return est
+        axis = 0.5 * (feet[0] + feet[1]) - head
+        length = float(np.hypot(axis[0], axis[1]))
+        if length < 10.0:
+            return est
+        unit = axis / length
+        normal = np.array([-unit[1], unit[0]])
+        across = float((est[0] - head) @ normal)
+        mean = head + self.torso_fraction * length * unit + self.torso_across * across * normal
+        return mean, est[1], est[2]
+
+    def _torso_estimate(
+        self,
+        sil_roi: NDArray[np.uint8],
+        head: NDArray[np.float64],
+        head_cov: NDArray[np.float64] | None,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], float] | None:
+        """The region (and head-scale) torso estimate, before the feet anchor it."""
         anchor = head if np.isfinite(head).all() else None
-        region = torso_point(sil_roi, anchor)
+        region = torso_point(sil_roi, anchor, median_x=self.torso_median_x,
+                             lower_from=self.torso_lower_from)
         if region is None:
             return None
         mean, cov, area = region[0], region[1], region[2]
@@ -229,6 +317,10 @@ class Tracker:
             dist = float(np.hypot(axis[0], axis[1]))
             if head_radius > 1.0 and dist > head_radius:
                 scaled = anchor + (self.head_to_torso * head_radius / dist) * axis
+                if float(np.hypot(*(scaled - mean))) > self.torso_agree * region[3]:
+                    # The two disagree by more than the torso's half-width: the head's
+                    # size was mismeasured (a hand beside it); the region alone.
+                    return mean, cov, area
                 # Half-and-half: the scaled point has a per-camera bias (the shaded rim of
                 # the head counts as skin in one camera, not in another), the region's
                 # centroid its own failures; their errors are largely independent.
@@ -302,6 +394,9 @@ class Tracker:
         conf = np.zeros(6)
         contours = list(_empty_contours())
         pred_roi = pred - origin
+        # Points found but judged unreliable this frame (reported not visible, so the
+        # integration node leaves this view out for them).
+        ambiguous = np.zeros(6, bool)
 
         # Skin blobs: head and hands.
         if np.isnan(pred_roi[list(_SKIN)]).any():
@@ -317,23 +412,24 @@ class Tracker:
             shapes = self._cov[list(_SKIN)] * 1.2 + np.eye(2) * 1.0
         labels = initial_labelling(xy, pred_roi[list(_SKIN)], gate, shapes)
         counts = np.bincount(labels + 1, minlength=len(_SKIN) + 1)[1:]
-        owner = None
-        if (counts >= self.min_blob_pixels).sum() > 1:
-            # Which blob each skin pixel was labelled to (0 = none): pixels labelled to
-            # another blob count as non-skin for this one's boundary and centroid, so a hand
-            # in front of the face neither grows over the face nor averages it in.
-            owner = np.zeros(skin8.shape, np.uint8)
-            owner[ys, xs] = (labels + 1).astype(np.uint8)
+        # Pixels labelled to another blob count as non-skin for this one's boundary and
+        # centroid, so a hand in front of the face neither grows over the face nor averages
+        # it in. (Zeroed sparsely in copies: cheaper than comparing whole label images.)
+        several = (counts >= self.min_blob_pixels).sum() > 1
         for k, i in enumerate(_SKIN):
             if counts[k] < self.min_blob_pixels:
                 continue
-            pts = xy[labels == k]
+            mine = labels == k
+            pts = xy[mine]
             blob_lik, blob_skin = lik, skin8
-            if owner is not None:
-                foreign = compare(owner, 0, cv2.CMP_NE) & compare(owner, k + 1, cv2.CMP_NE)
-                if foreign.any():
-                    blob_skin = u8(cv2.bitwise_and(skin8, cv2.bitwise_not(foreign)))
-                    blob_lik = np.where(foreign > 0, np.float32(0.0), lik)
+            if several:
+                other = ~mine & (labels >= 0)
+                if other.any():
+                    oy, ox = ys[other], xs[other]
+                    blob_skin = skin8.copy()
+                    blob_skin[oy, ox] = 0
+                    blob_lik = lik.copy()
+                    blob_lik[oy, ox] = 0.0
             mu0 = pts.mean(axis=0)
             d = pts - mu0
             cov0 = d.T @ d / len(pts) + _PIXEL_VAR
@@ -353,6 +449,11 @@ class Tracker:
                 if i != 1 and self.sleeve_correction:
                     mean = mean + sleeve_offset(mean, cov, sil_roi, skin8)
                 c = edge
+                if i == 1 and self.head_cover < 1.0:
+                    covered = _covered_fraction(sil_roi, skin8, mu0, cov0)
+                    self.last_head_cover = covered
+                    if covered > self.head_cover:
+                        ambiguous[1] = True
             positions[i] = mean + origin
             covs[i] = cov
             areas[i] = area
@@ -367,17 +468,22 @@ class Tracker:
         head_cov = None
         if occluded[1] and np.isfinite(pred_roi[1]).all():
             head = pred_roi[1]
-        elif np.isfinite(head).all() and conf[1] >= 0.9 and areas[1] >= 30:
+        elif np.isfinite(head).all() and conf[1] >= 0.9 and areas[1] >= 30 and not ambiguous[1]:
             head_cov = covs[1]
-        torso = self._torso(sil_roi, head, head_cov)
-        if torso is not None:
-            positions[0] = torso[0] + origin
-            covs[0], areas[0], conf[0] = torso[1], torso[2], 1.0
-        fpos, fcov, farea = feet_points(sil_roi, pred_roi[list(_FEET)], float(bh))
+        fpos, fcov, farea, fdoubt = feet_with_doubt(sil_roi, pred_roi[list(_FEET)], float(bh))
         for k, i in enumerate(_FEET):
             if np.isfinite(fpos[k]).all():
                 positions[i] = fpos[k] + origin
-                covs[i], areas[i], conf[i] = fcov[k], farea[k], 1.0
+                covs[i], areas[i] = fcov[k], farea[k]
+                # A foot hidden behind the other in this view: a rough position, flagged.
+                conf[i] = 0.3 if fdoubt[k] else 1.0
+                ambiguous[i] = fdoubt[k]
+        # The feet anchor the torso's height: measured where found, else predicted.
+        feet = np.where(np.isfinite(fpos) & ~fdoubt[:, None], fpos, pred_roi[list(_FEET)])
+        torso = self._torso(sil_roi, head, head_cov, feet)
+        if torso is not None:
+            positions[0] = torso[0] + origin
+            covs[0], areas[0], conf[0] = torso[1], torso[2], 1.0
 
         found = np.isfinite(positions).all(axis=1)
         moved = positions - self._pos
@@ -389,6 +495,6 @@ class Tracker:
         self._cov = np.where(whole[:, None, None], covs, self._cov)
         self._lost = np.where(found, 0, self._lost + 1)
         return Observation2D(
-            positions, covs, areas, conf, found & ~occluded, occluded.copy(),
+            positions, covs, areas, conf, found & ~occluded & ~ambiguous, occluded.copy(),
             tuple(contours), sil.bbox,
         )

@@ -4,6 +4,7 @@ against the synthetic scene's ground truth."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -20,6 +21,16 @@ from mocap.track2d import (
     moments_in_contour,
 )
 from mocap.track2d.synthetic import SyntheticScene
+
+# The synthetic 2-D figure is drawn with its torso centre 52 px below a head of minor
+# semi-axis 11 px (4.7 head radii) and 92 px above the feet (0.36 of the way from head to
+# feet), not with a human body's proportions (the tracker's defaults are the studio body
+# model's), so the tracker is told the figure's.
+
+
+def _tracker(skin: SkinModel, background: BackgroundModel, **kwargs: Any) -> Tracker:
+    return Tracker(skin, background, head_to_torso=52.0 / 11.0, torso_fraction=52.0 / 144.0,
+                   **kwargs)
 
 SKIN = [1, 2, 3]
 
@@ -101,7 +112,7 @@ def _errors(scene: SyntheticScene, tracker: Tracker, frames: range, *, feedback:
 
 def test_tracker_accuracy_on_waving_figure(trained) -> None:
     scene, skin, empties = trained
-    tracker = Tracker(skin, BackgroundModel.learn(empties))
+    tracker = _tracker(skin, BackgroundModel.learn(empties))
     err, obs, _ = _errors(scene, tracker, range(0, 60, 2))
     assert not np.isnan(err[np.isfinite(err)]).any()
     detected = np.array([np.isfinite(o.positions).all(axis=1) for o in obs])
@@ -126,8 +137,8 @@ def test_occluded_blob_keeps_initial_ellipse_and_is_flagged(trained) -> None:
     scene = SyntheticScene(seed=11, noise=2.0, motion="cross")
     # The 2-D figure draws hands on top of the arms (no sleeve hides the wrist), so the
     # studio's sleeve correction does not apply.
-    tracker = Tracker(skin, BackgroundModel.learn([scene.empty() for _ in range(5)]),
-                      sleeve_correction=False)
+    tracker = _tracker(skin, BackgroundModel.learn([scene.empty() for _ in range(5)]),
+                       sleeve_correction=False)
     err, obs, gts = _errors(scene, tracker, range(0, 60))
     hidden = [i for i, f in enumerate(gts) if not f.visible[1]]
     assert len(hidden) >= 3, "the cross motion must hide the face behind a hand"
@@ -152,7 +163,7 @@ def test_occluded_blob_keeps_initial_ellipse_and_is_flagged(trained) -> None:
 
 def test_acquires_without_predictions_and_reacquires_after_loss(trained) -> None:
     scene, skin, empties = trained
-    tracker = Tracker(skin, BackgroundModel.learn(empties))
+    tracker = _tracker(skin, BackgroundModel.learn(empties))
     f = scene.render(5)
     o = tracker.update(f.bgr)  # no prediction at all: acquisition from skin regions
     err = np.linalg.norm(o.positions - f.points, axis=1)
@@ -170,14 +181,14 @@ def test_acquires_without_predictions_and_reacquires_after_loss(trained) -> None
 
 def test_tracker_without_feedback_follows_by_itself(trained) -> None:
     scene, skin, empties = trained
-    tracker = Tracker(skin, BackgroundModel.learn(empties))
+    tracker = _tracker(skin, BackgroundModel.learn(empties))
     err, _, _ = _errors(scene, tracker, range(0, 40), feedback=False, use_visibility=False)
     assert np.nanmedian(err[:, SKIN]) <= 0.8 and np.nanmax(err[:, SKIN]) <= 2.0
 
 
 def test_tracker_rejects_bad_predictions(trained) -> None:
     scene, skin, empties = trained
-    tracker = Tracker(skin, BackgroundModel.learn(empties))
+    tracker = _tracker(skin, BackgroundModel.learn(empties))
     f = scene.render(0)
     with pytest.raises(ValueError, match="predicted_2d"):
         tracker.update(f.bgr, np.zeros((5, 2)))
@@ -246,6 +257,70 @@ def test_feet_are_the_lowest_part_of_each_leg() -> None:
     assert pos2[0, 0] > 60 > pos2[1, 0]
 
 
+def test_feet_never_share_a_blob_when_the_prediction_is_off() -> None:
+    # Two separate feet 24 px apart; both predictions lie nearer the right foot (the
+    # integration node's 3-D estimate is off by most of the gap). Each label must still get
+    # its own foot blob: the pairing with the smaller summed distance.
+    sil = np.zeros((220, 120), np.uint8)
+    cv2.rectangle(sil, (30, 20), (40, 200), 255, -1)
+    cv2.rectangle(sil, (26, 200), (50, 208), 255, -1)  # right foot, centre (38, 204)
+    cv2.rectangle(sil, (66, 20), (76, 200), 255, -1)
+    cv2.rectangle(sil, (62, 200), (86, 208), 255, -1)  # left foot, centre (74, 204)
+    pred = np.array([[52.0, 204.0], [36.0, 204.0]])  # left predicted 22 px off, near the right
+    pos, _, _ = t2d.feet_points(sil, pred, 200.0)
+    assert np.hypot(*(pos[0] - (74, 204))) <= 4.0
+    assert np.hypot(*(pos[1] - (38, 204))) <= 4.0
+
+
+def test_feet_one_behind_the_other_measure_only_the_nearer() -> None:
+    # A side view: the far (left) foot shows above the near (right) one and they form one
+    # blob. The prediction says one is above the other, so the far foot is reported not
+    # found (the integration node drops this view for it) and the near foot is measured.
+    sil = np.zeros((220, 120), np.uint8)
+    cv2.rectangle(sil, (50, 20), (62, 200), 255, -1)  # the legs, overlapping
+    cv2.rectangle(sil, (44, 192), (74, 200), 255, -1)  # far foot (left), centre (59, 196)
+    cv2.rectangle(sil, (40, 200), (72, 208), 255, -1)  # near foot (right), centre (56, 204)
+    pred = np.array([[60.0, 195.0], [55.0, 204.0]])
+    pos, _, area = t2d.feet_points(sil, pred, 200.0)
+    assert np.isnan(pos[0]).all() and area[0] == 0
+    assert np.hypot(*(pos[1] - (56, 204))) <= 4.0
+    # Predicted side by side (feet together, seen from the front): the blob is split.
+    pred_side = np.array([[66.0, 202.0], [46.0, 202.0]])
+    pos2, _, _ = t2d.feet_points(sil, pred_side, 200.0)
+    assert np.isfinite(pos2).all() and pos2[0, 0] > pos2[1, 0] + 8
+    # With the doubt flag, the far foot has a rough position, flagged.
+    pos_d, _, _, doubt = t2d.feet_with_doubt(sil, pred, 200.0)
+    assert doubt.tolist() == [True, False] and np.isfinite(pos_d).all()
+    # Predicted on top of each other (within 0.035 x 200 = 7 px): one point from the one
+    # blob for both.
+    pred_same = np.array([[57.0, 203.0], [55.0, 204.0]])
+    pos3, _, _, doubt3 = t2d.feet_with_doubt(sil, pred_same, 200.0)
+    assert np.isfinite(pos3).all() and np.allclose(pos3[0], pos3[1]) and not doubt3.any()
+    assert np.hypot(*(pos3[1] - (56, 204))) <= 6.0  # the far foot's sole is in the window
+
+
+def test_head_with_an_arm_across_it_is_flagged_covered() -> None:
+    # A head (skin disc, radius 12) with a clothed forearm (a 7 px bar, silhouette but not
+    # skin) across it: the labelled skin still spans the head, the non-skin share inside
+    # its 2-sigma ellipse is well above the tracker's 0.28; a clear head is far below it.
+    from mocap.track2d._tracker import _covered_fraction
+
+    sil = np.zeros((80, 80), np.uint8)
+    cv2.circle(sil, (40, 40), 12, 255, -1)
+    skin = sil.copy()
+    ys, xs = np.nonzero(skin)
+    pts = np.stack([xs, ys], axis=1).astype(np.float64)
+    mean, cov = pts.mean(axis=0), np.cov(pts.T)
+    clear = _covered_fraction(sil, skin, mean, cov)
+    cv2.rectangle(sil, (10, 37), (70, 44), 255, -1)
+    cv2.rectangle(skin, (10, 37), (70, 44), 0, -1)
+    ys, xs = np.nonzero(skin)
+    pts = np.stack([xs, ys], axis=1).astype(np.float64)
+    covered = _covered_fraction(sil, skin, pts.mean(axis=0), np.cov(pts.T))
+    assert clear < 0.1
+    assert covered > 0.28
+
+
 def test_torso_region_ignores_thin_limbs_and_closed_legs() -> None:
     # Torso ellipse (centre (60, 90), semi-axes 18 x 34) with arms, head and a thick
     # block of closed legs below it.
@@ -264,8 +339,8 @@ def test_torso_region_ignores_thin_limbs_and_closed_legs() -> None:
 
 def test_yuyv_and_bgr_inputs_agree(trained) -> None:
     scene, skin, empties = trained
-    a = Tracker(skin, BackgroundModel.learn(empties))
-    b = Tracker(skin, BackgroundModel.learn(empties))
+    a = _tracker(skin, BackgroundModel.learn(empties))
+    b = _tracker(skin, BackgroundModel.learn(empties))
     for t in (0, 1, 2):
         f = scene.render(t)
         oa = a.update(f.bgr, f.points)

@@ -25,6 +25,17 @@ Measured on the studio (6 cameras, the live cluster's ``mocap.integrate`` node, 
 per frame on the shared 2-core machine): the integrator costs ~5 ms (it was ~6.4 ms before
 the depth test of :func:`mocap.fusion.predict_views` kept only the overlapping spheres:
 ~1.3 ms instead of ~2.9 ms), of which fusion ~2 ms, filter and IK well under 1 ms.
+:meth:`Integrator.integrate` alone (fusion, filter, IK; offline, all five studio motions):
+median 2.0 ms, p95 6.3 ms, the body-model corrections (feet labels from the body cue,
+torso from the head, drift limit) adding only microseconds.
+
+Beyond the paper, after triangulation (:mod:`mocap.fusion`): the feet's left/right labels
+follow the body cue (foot points ahead of the torso) even against the prediction; the
+reported torso keeps the model's rigid distance from the head; a lost point's prediction
+stays within ``max_drift`` of its last measurement. Offline, 6 cameras, all motions pooled
+(median / p95 mm), before -> after: torso 16.4 / 37.8 -> 14.7 / 36.3, feet 19.7 / 50.9 and
+21.5 / 50.0 -> 19.7 / 49.7 and 21.5 / 49.1 (the walk's feet had been swapped for good in one
+run: 192 -> 15-25 mm); the turn's last 45-degree sector 0.54 -> 0.87 good.
 
 Units: world metres, Z up; image pixels (OpenCV); time in seconds; NaN = not observed.
 Points are in ``mocap.body.POINT_NAMES`` order.
@@ -47,7 +58,10 @@ from mocap.fusion import (
     PredictedViews,
     body_occluders,
     fuse_points,
+    head_to_torso,
+    limit_drift,
     predict_views,
+    rigid_torso,
     select_pair,
 )
 
@@ -126,6 +140,8 @@ class _State:
     predicted: NDArray[np.float64] = field(default_factory=lambda: np.full((N_POINTS, 3), np.nan))
     pair: tuple[int, int] | None = None
     pose: Any = None
+    last_measured: NDArray[np.float64] = field(
+        default_factory=lambda: np.full((N_POINTS, 3), np.nan))
 
 
 class Integrator:
@@ -144,6 +160,13 @@ class Integrator:
         ik_config: ``mocap.body.IKConfig`` (default: pan estimated from hands and feet).
         body_occlusion: let the predicted figure hide blobs in :meth:`predicted_views`
             (needs ``model``); False: only the blob spheres hide each other.
+        torso_from_head: report the triangulated torso at the model's rigid distance from
+            the triangulated head, along the measured axis (needs ``model``;
+            :func:`mocap.fusion._anatomy.rigid_torso`, beyond the paper). Applied to
+            ``FrameResult.points`` only, not fed to the filter (see the comment there).
+        max_drift: keep the prediction of a point that was not measured this frame within
+            this many metres of its last measurement, and above the floor (None: off;
+            :func:`mocap.fusion._anatomy.limit_drift`).
     """
 
     def __init__(
@@ -159,6 +182,8 @@ class Integrator:
         max_ray_gap: float = 0.05,
         ik_config: Any = None,
         body_occlusion: bool = True,
+        torso_from_head: bool = True,
+        max_drift: float | None = 0.15,
     ) -> None:
         if len(cameras) < 2:
             raise ValueError(f"Integrator: need at least 2 cameras, got {len(cameras)}")
@@ -179,6 +204,9 @@ class Integrator:
             ik_config = body.IKConfig(estimate_pan=True)
         self.ik_config = ik_config
         self.body_occlusion = body_occlusion
+        self._head_torso = head_to_torso(model) if (model is not None and torso_from_head) \
+            else None
+        self.max_drift = max_drift
         self._centers = np.array([np.asarray(c.center, dtype=np.float64) for c in self.cameras])
         self._state = _State()
 
@@ -251,19 +279,32 @@ class Integrator:
             max_reprojection_px=self.max_reprojection_px,
             max_ray_gap=self.max_ray_gap,
         )
-        measured = np.where(
-            (fused.method >= Method.PAIR)[:, None], fused.points, np.nan
-        )
+        is_measured = np.asarray(fused.method >= Method.PAIR, dtype=bool)
+        measured = np.where(is_measured[:, None], fused.points, np.nan)
         smoothed, predicted_next = self.filter.step(measured)
         smoothed = np.where(np.isfinite(smoothed), smoothed, fused.points)
         pose, joints = self._fit(smoothed)
-        self._state.predicted = np.asarray(predicted_next, dtype=np.float64)
+        points = fused.points
+        if self._head_torso is not None:
+            # Output only: the filter, the IK and so the trackers' predictions keep the
+            # triangulated torso. Fed back, the corrected torso moved the predicted figure's
+            # legs (occluders) enough to change the feet's 2-D labelling in the turn: seed 0
+            # lost sectors 5-6 (0.74 / 0.84 good), seed 1 unchanged; as output it cannot.
+            points = rigid_torso(points, is_measured, self._head_torso)
+        state = self._state
+        state.last_measured = np.where(is_measured[:, None], fused.points,
+                                       state.last_measured)
+        predicted_next = np.asarray(predicted_next, dtype=np.float64)
+        if self.max_drift is not None:
+            anchor = np.where(is_measured[:, None], np.nan, state.last_measured)
+            predicted_next = limit_drift(predicted_next, anchor, self.max_drift)
+        self._state.predicted = predicted_next
         self._state.pair = fused.pair
         uv_used = np.where(fused.used[:, :, None], fused.uv, np.nan)
         return FrameResult(
             frame=int(frame),
             time=float(time),
-            points=fused.points,
+            points=points,
             method=fused.method,
             n_views=fused.n_views,
             smoothed=smoothed,

@@ -8,12 +8,16 @@ Pure functions on numpy arrays and :mod:`mocap.geometry` cameras (paper 3.3.4, 3
   to the selected pair (eq. 5), then to the prediction, with a per-point :class:`Method` flag.
 - :func:`fix_left_right` -- make the trackers' left/right labels consistent across cameras
   before triangulating (run by :func:`fuse_points`).
+- :func:`rigid_torso`, :func:`limit_drift` -- body-model corrections after triangulation
+  (beyond the paper): the torso at the model's rigid distance from the head, and a lost
+  point's prediction kept near its last measurement and above the floor.
 - :func:`predict_views` -- reproject the predicted 3-D blobs (spheres) with a Z-buffer: per
   camera predicted 2-D positions and visibility for the trackers' next frame.
 """
 
 from __future__ import annotations
 
+from mocap.fusion._anatomy import head_to_torso, limit_drift, rigid_torso
 from mocap.fusion._fuse import FusedPoints, Method, fuse_points
 from mocap.fusion._labels import LEFT_RIGHT_PAIRS, LabelFix, fix_left_right
 from mocap.fusion._occlusion import (
@@ -39,6 +43,9 @@ __all__ = [
     "feet_camera_angles",
     "fix_left_right",
     "fuse_points",
+    "head_to_torso",
+    "limit_drift",
     "predict_views",
+    "rigid_torso",
     "select_pair",
 ]

@@ -19,7 +19,10 @@ of points, before triangulation:
    the torso, so the facing direction ``up x (right_foot - left_foot)`` must point from the
    torso towards them; the left hand is on the left foot's side. Where a cue is too weak
    (under 3 cm; hands within 0.01 m^2), the cameras' majority decides. Cameras that all
-   agree are not overruled. Optionally (``overrule_hands``), hands clearly on the wrong
+   agree are not overruled. The feet's cue beyond 5 cm (feet at least 0.1 m apart)
+   overrules even the prediction (``overrule_feet``, default on; beyond the paper): a swap
+   that every camera and the filter carry is otherwise never undone. Optionally
+   (``overrule_hands``), hands clearly on the wrong
    sides (the hands' left-right vector against the feet's, product beyond 0.04 m^2, e.g.
    0.4 m by 0.1 m) are relabelled even against the prediction, which undoes a swap picked
    up while the hands crossed in front of the body once they are apart again.
@@ -76,6 +79,7 @@ def fix_left_right(
     predicted: NDArray[np.float64] | None = None,
     relabel_px: float = 10.0,
     overrule_hands: bool = False,
+    overrule_feet: bool = True,
 ) -> LabelFix:
     """Make the left/right labels of hands and feet consistent across cameras (module
     docstring). Points are in ``POINT_NAMES`` order (P = 6).
@@ -120,7 +124,10 @@ def fix_left_right(
         if len(both) >= 2:
             flips, found = _best_combination(group, out_uv, both, a, b)
             weak = _FEET_FORWARD_MIN if q == 1 else _HANDS_AGREE_MIN
-            strong = _HANDS_OVERRULE if (q == 0 and overrule_hands) else None
+            if q == 1:
+                strong = _FEET_OVERRULE if overrule_feet else None
+            else:
+                strong = _HANDS_OVERRULE if overrule_hands else None
             flips, mirrored = _orient(flips, found, prior, evidence, weak, strong)
             points = found[::-1].copy() if mirrored else found
             for cam, flip in zip(both, flips, strict=True):
@@ -155,6 +162,11 @@ _HANDS_AGREE_MIN = 0.01  # square metres
 # Hands >= ~0.3 m apart on the opposite sides to the feet: after hands crossed in front of
 # the body the trackers (and so the prediction) can carry swapped labels; this recovers.
 _HANDS_OVERRULE = 0.04  # square metres
+# The foot points sit ~0.1 m ahead of the torso's vertical axis (the foot point is the
+# ankle-to-toe midpoint); beyond 5 cm either way the labelling is known even against the
+# prediction. Feet closer than _FEET_MIN_APART give no reliable facing direction.
+_FEET_OVERRULE = 0.05  # metres
+_FEET_MIN_APART = 0.10  # metres
 
 
 def _torso(
@@ -181,7 +193,7 @@ def _feet_evidence(torso: NDArray[np.float64] | None) -> _Evidence:
     def evidence(points: NDArray[np.float64]) -> float:
         lateral = (points[1] - points[0])[:2]
         norm = float(np.linalg.norm(lateral))
-        if norm < 1e-6:
+        if norm < _FEET_MIN_APART:
             return 0.0
         facing = np.array([-lateral[1], lateral[0]]) / norm
         ahead = 0.5 * (points[0] + points[1])[:2] - torso[:2]

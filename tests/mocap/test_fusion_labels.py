@@ -115,3 +115,38 @@ def test_optionally_hands_on_the_wrong_sides_are_relabelled_against_the_predicti
     fixed = fix_left_right(group, uv, np.ones((6, 6), bool), predicted=keep,
                            overrule_hands=True)
     assert not fixed.swapped[:, 0].any()
+
+
+def test_feet_on_the_wrong_sides_are_relabelled_even_against_the_prediction() -> None:
+    # Every camera and the prediction carry swapped feet (the trackers' "facing the
+    # camera" rule in the back views, then followed by the filter): the foot points lie
+    # 0.1 m ahead of the torso axis, so the mirrored labelling (feet 0.1 m *behind*) loses.
+    group = ring()
+    for facing in (0.0, 130.0, 250.0):
+        X = person(facing)
+        uv = group.project(X)
+        uv[:, [4, 5]] = uv[:, [5, 4]]
+        swapped_prediction = X.copy()
+        swapped_prediction[[4, 5]] = X[[5, 4]]
+        ok = np.ones((6, 6), dtype=bool)
+        fixed = fix_left_right(group, uv, ok, predicted=swapped_prediction)
+        np.testing.assert_allclose(fixed.uv, group.project(X), atol=1e-9)
+        assert fixed.swapped[:, 1].all() and not fixed.swapped[:, 0].any()
+        # Turned off, the prediction decides and the swap stays.
+        plain = fix_left_right(group, uv, ok, predicted=swapped_prediction,
+                               overrule_feet=False)
+        assert not plain.swapped[:, 1].any()
+
+
+def test_feet_close_together_leave_the_decision_to_the_prediction() -> None:
+    # Feet 6 cm apart: the facing direction from the feet is unreliable, so the cue does
+    # not overrule (the swapped prediction wins, the labels stay as the cameras gave them).
+    group = ring()
+    X = person(0.0)
+    X[4], X[5] = (0.1, 0.03, 0.05), (0.1, -0.03, 0.05)
+    uv = group.project(X)
+    uv[:, [4, 5]] = uv[:, [5, 4]]
+    swapped_prediction = X.copy()
+    swapped_prediction[[4, 5]] = X[[5, 4]]
+    fixed = fix_left_right(group, uv, np.ones((6, 6), bool), predicted=swapped_prediction)
+    assert not fixed.swapped[:, 1].any()

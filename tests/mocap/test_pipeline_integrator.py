@@ -118,3 +118,61 @@ def test_wrong_shapes_are_refused() -> None:
         integ.integrate(0, 0.0, np.zeros((2, 6, 2)))
     with pytest.raises(ValueError, match="at least 2"):
         Integrator(ring(1), filter=PassThrough())
+
+
+def test_the_reported_torso_keeps_the_models_distance_from_the_head() -> None:
+    from mocap.body import BodyModel
+
+    model = BodyModel.from_height(1.7)
+    d = model.torso_upper + 0.5 * model.head_length  # 0.3995 m
+    cams = ring()
+    group = CameraGroup(cams)
+    X = standing(0.0)
+    X[0] = X[1] - (0.0, 0.0, d)
+    lifted = X.copy()
+    lifted[0, 2] += 0.025  # the 2-D torso region sits high in every view: 25 mm up
+    uv = group.project(lifted)
+    on = Integrator(cams, fps=30.0, model=model, filter=PassThrough())
+    off = Integrator(cams, fps=30.0, model=model, filter=PassThrough(), torso_from_head=False)
+    r_on = on.integrate(0, 0.0, uv)
+    r_off = off.integrate(0, 0.0, uv)
+    assert (r_on.method == Method.NVIEW).all()
+    np.testing.assert_allclose(r_on.points[0], X[0], atol=1e-4)
+    np.testing.assert_allclose(r_off.points[0], lifted[0], atol=1e-4)
+    np.testing.assert_allclose(r_on.points[1:], X[1:], atol=1e-4)
+    # Output only: the filter got the triangulated torso (see Integrator).
+    np.testing.assert_allclose(r_on.smoothed[0], lifted[0], atol=1e-4)
+
+
+def test_the_prediction_of_a_lost_point_stays_near_its_last_measurement() -> None:
+    class Runaway(PassThrough):
+        """Coasts an unmeasured point 0.1 m a frame along +X (a constant velocity)."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.coast = np.zeros(6)
+
+        def step(self, measured: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            est, _ = super().step(measured)
+            lost = ~np.isfinite(measured).all(axis=1)
+            self.coast = np.where(lost, self.coast + 0.1, 0.0)
+            return est, est + self.coast[:, None] * (1.0, 0.0, 0.0)
+
+    cams = ring()
+    group = CameraGroup(cams)
+    X = standing(0.0)
+    integ = Integrator(cams, fps=30.0, filter=Runaway())
+    integ.integrate(0, 0.0, group.project(X))
+    uv = group.project(X)
+    uv[:, 4] = np.nan  # the left foot is lost from now on
+    for frame in range(1, 6):
+        integ.integrate(frame, frame / 30.0, uv)
+    pred = integ.predicted
+    assert np.linalg.norm(pred[4] - X[4]) <= 0.15 + 1e-9  # clamped (unclamped: 0.6 m)
+    np.testing.assert_allclose(pred[5], X[5], atol=1e-6)  # the measured foot is untouched
+    # Without the limit the filter's coasting would stand (0.5 m after 5 frames).
+    free = Integrator(cams, fps=30.0, filter=Runaway(), max_drift=None)
+    free.integrate(0, 0.0, group.project(X))
+    for frame in range(1, 6):
+        free.integrate(frame, frame / 30.0, uv)
+    assert np.linalg.norm(free.predicted[4] - X[4]) > 0.45

@@ -42,7 +42,7 @@ import numpy as np
 
 from rpv_async import wire
 from rpv_async._exceptions import NodeFailed, RpvError, TaskError
-from rpv_async.clock import Clock, VsyncClock, monotonic_clock
+from rpv_async.clock import Clock, MonotonicClock, VsyncClock, monotonic_clock
 from rpv_async.config import Connection, ErrorMode, Plan, build_plan
 from rpv_async.node._chlinks import ChannelLinks
 from rpv_async.node._links import Links, ReceivedFrame
@@ -102,6 +102,9 @@ class Node:
     """
 
     START_MARGIN_S = 0.15
+    #: Sync PC: seconds before each FSS deadline that the clock stops sleeping and spins on
+    #: the loop (bounded to 3 % of a period; see ``_clock_loop``). ``$RPV_EMIT_SPIN_MS``.
+    EMIT_SPIN_S = float(os.environ.get("RPV_EMIT_SPIN_MS", "1.0")) / 1000
 
     def __init__(self, conn: Connection, pc: int, *, secret: bytes, run_dir: str | None,
                  task: TaskDef | None = None, frames: int | None = None,
@@ -112,6 +115,7 @@ class Node:
         self.conn = conn
         self.pc = pc
         self.plan = plan or build_plan(conn)
+        self._residues: dict[int, tuple[tuple[tuple[int, int | None], ...], ...]] = {}
         self.me = self.plan.node(pc)
         self.spec = conn.node(pc)
         self.mode = mode or self.me.error_mode
@@ -188,12 +192,21 @@ class Node:
 
     def produces(self, pc: int, frame: int) -> bool:
         """Whether node ``pc`` is due ``frame`` (judged from the plan's edge residues)."""
-        by_input: dict[str, bool] = {}
+        rules = self._residues.get(pc)
+        if rules is None:
+            rules = self._residues[pc] = self._residue_rules(pc)
+        # Every input needs one edge that carries the frame (an empty input list: due).
+        return all(any(m <= 1 or r is None or frame % m == r for m, r in edges)
+                   for edges in rules)
+
+    def _residue_rules(self, pc: int) -> tuple[tuple[tuple[int, int | None], ...], ...]:
+        """Per sync input of ``pc``, its edges' ``(modulus, residue)``. The plan is fixed for
+        the node's life and ``produces`` runs several times per frame, so the plan's edges are
+        walked once (measured 1.15 -> 0.84 us per call; small, but on every frame)."""
+        by_input: dict[str, list[tuple[int, int | None]]] = {}
         for edge in self.plan.edges_into(pc, is_async=False):
-            gets = edge.modulus <= 1 or edge.residue is None or (
-                frame % edge.modulus == edge.residue)
-            by_input[edge.input] = by_input.get(edge.input, False) or gets
-        return all(by_input.values())
+            by_input.setdefault(edge.input, []).append((edge.modulus, edge.residue))
+        return tuple(tuple(v) for v in by_input.values())
 
     def _count_due(self) -> int:
         if self.me.is_sync and self.task.user is None and not self.spec.outputs:
@@ -232,7 +245,14 @@ class Node:
         """Sync PC only: emit FSS 0.. on the vertical-sync clock from the epoch."""
         assert self._epoch is not None
         epoch = await self._epoch
-        self.vsync = VsyncClock(self.rate, epoch, self.clock)
+        clock = self.clock
+        spin = min(self.EMIT_SPIN_S, 0.03 * self.period)
+        if clock is monotonic_clock and clock.spin_s < spin:
+            # Be awake and on a CPU before each deadline: on a loaded machine the wake-up of
+            # the timer thread and the loop is the p99 of emission lateness. Spin at most 3 %
+            # of a frame period (30 fps: the default 1 ms; high rates keep the shared 0.2 ms).
+            clock = MonotonicClock(spin_s=spin)
+        self.vsync = VsyncClock(self.rate, epoch, clock)
         count = None if not self.frames else self.frames + self.max_lag
         async for t, due in self.vsync.ticks(0, count):
             self._fss(t, due)
@@ -446,11 +466,30 @@ class Node:
         """Counters by reason, queue depths and link statistics (see :meth:`summary`)."""
         return {**self.summary(), "fss_queue": self.fss_queue.qsize()}
 
+    PROGRESS_S = 0.5  # seconds between progress snapshots
+
     async def _progress_loop(self) -> None:
         while True:
-            await asyncio.sleep(0.5)
+            await asyncio.sleep(self.PROGRESS_S)
             if self.on_progress is not None:
+                await asyncio.sleep(self._quiet_delay())
                 self.on_progress(self.snapshot())
+
+    def _quiet_delay(self) -> float:
+        """Seconds until the middle of a frame period, measured from the latest FSS this
+        node saw (the time furthest from any FSS), so a progress snapshot — and the launcher
+        process it wakes to read it — does not compete with the FSS chain or with the frame
+        work that starts at an FSS. 0 when the period is too short to have a quiet middle
+        (asyncio timers are ~1 ms coarse), so long (below 10 fps) that a collision is
+        unlikely and the wait would slow the reports, or before the first FSS."""
+        period = self.period
+        seen = self.fss_arrivals.get(self.last_fss)
+        if seen is None or not 0.008 <= period <= 0.1:
+            return 0.0
+        delay = (0.5 * period - (time.monotonic() - seen)) % period
+        if delay < 0.001:  # at (or just past) the middle already: take the next one
+            delay += period
+        return min(delay, period)
 
     # -- running ------------------------------------------------------------------------
     async def run_in_worker(self, fn: Callable[..., Any], *args: Any) -> Any:

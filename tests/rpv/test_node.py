@@ -15,6 +15,7 @@ import asyncio
 import os
 import random
 import shutil
+import time
 from pathlib import Path
 from typing import Any
 
@@ -183,3 +184,43 @@ async def test_invoke_runs_one_pc_beside_the_others() -> None:
     assert result.ok and result.summary["post"] == {"count": 45}
     assert seen == [2 * f for f in range(45)]
     assert results[1].summary["processed"] == 45
+
+
+async def test_due_frames_follow_round_robin_residues() -> None:
+    # produces() caches each node's (modulus, residue) rules: it must agree with the plan's
+    # edges for every node — the workers get alternate frames, the merging sink all of them.
+    conn = loads_connection((DATA / "temporal.yaml").read_text(), file=str(DATA / "temporal.yaml"))
+    node = Node(conn, 4, secret=b"s", run_dir=None)
+    try:
+        for pc in conn.nodes:
+            for f in range(12):
+                by_input: dict[str, bool] = {}
+                for e in node.plan.edges_into(pc, is_async=False):
+                    gets = e.modulus <= 1 or e.residue is None or f % e.modulus == e.residue
+                    by_input[e.input] = by_input.get(e.input, False) or gets
+                assert node.produces(pc, f) == all(by_input.values()), (pc, f)
+        assert [f for f in range(6) if node.produces(2, f)] != [
+            f for f in range(6) if node.produces(3, f)]
+        assert all(node.produces(4, f) for f in range(6))
+        assert node.due_frames == 40
+    finally:
+        node.executor.shutdown()
+
+
+async def test_progress_snapshots_wait_for_the_middle_of_a_frame_period() -> None:
+    conn = _load("two_node_small.yaml")  # 30 fps
+    node = Node(conn, 1, secret=b"s", run_dir=None)
+    try:
+        assert node._quiet_delay() == 0.0  # no FSS yet: report at once
+        period = node.period
+        for since in (0.0, 0.004, 0.2 * period, 0.49 * period, 0.6 * period, 0.99 * period):
+            node.last_fss = 7
+            node.fss_arrivals[7] = time.monotonic() - since
+            delay = node._quiet_delay()
+            # Lands at the middle of this period or the next: 0.5 period (+k periods) after
+            # the FSS, within 2 ms for the time this code itself takes on a loaded machine.
+            offset = (since + delay) % period
+            assert abs(offset - 0.5 * period) < 0.002, (since, delay)
+            assert 0.0 < delay <= period
+    finally:
+        node.executor.shutdown()

@@ -160,10 +160,8 @@ def predict_views(
     size = np.zeros((c, 2))
     safe = np.where(known[:, None], pts, 0.0)
     for ci, cam in enumerate(cameras):
-        R = np.asarray(cam.R, dtype=np.float64).reshape(3, 3)
-        t = np.asarray(cam.t, dtype=np.float64).reshape(3)
         K = np.asarray(cam.K, dtype=np.float64).reshape(3, 3)
-        z = (safe @ R.T + t)[:, 2]
+        z = np.asarray(cam.depth(safe), dtype=np.float64)
         front = known & (z > _MIN_DEPTH)
         depth[ci, front] = z[front]
         if front.any():
@@ -236,10 +234,8 @@ def _project_spheres(
     uv = np.full((c, m, 2), np.nan)
     depth = np.full((c, m), np.nan)
     for ci, cam in enumerate(cameras):
-        R = np.asarray(cam.R, dtype=np.float64).reshape(3, 3)
-        t = np.asarray(cam.t, dtype=np.float64).reshape(3)
         K = np.asarray(cam.K, dtype=np.float64).reshape(3, 3)
-        xc = centers @ R.T + t
+        xc = np.asarray(cam.to_camera(centers), dtype=np.float64)
         front = xc[:, 2] > _MIN_DEPTH
         pix = xc[front] @ K.T
         uv[ci, front] = pix[:, :2] / pix[:, 2:3]

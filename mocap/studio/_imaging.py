@@ -31,24 +31,24 @@ __all__ = [
 ]
 
 
-def check_bgr(image: NDArray[np.uint8], name: str = "image") -> None:
-    """Raise ``ValueError`` unless ``image`` is an ``(H, W, 3) uint8`` array."""
+def _check_channels(image: NDArray[np.uint8], channels: int, kind: str, name: str) -> None:
+    """Raise ``ValueError`` unless ``image`` is an ``(H, W, channels) uint8`` array."""
     if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim != 3 or (
-        image.shape[2] != 3
+        image.shape[2] != channels
     ):
         shape = getattr(image, "shape", None)
         dtype = getattr(image, "dtype", type(image).__name__)
-        raise ValueError(f"{name}: expected (H, W, 3) uint8 BGR, got {shape} {dtype}")
+        raise ValueError(f"{name}: expected (H, W, {channels}) uint8 {kind}, got {shape} {dtype}")
+
+
+def check_bgr(image: NDArray[np.uint8], name: str = "image") -> None:
+    """Raise ``ValueError`` unless ``image`` is an ``(H, W, 3) uint8`` array."""
+    _check_channels(image, 3, "BGR", name)
 
 
 def check_yuyv(image: NDArray[np.uint8], name: str = "image") -> None:
     """Raise ``ValueError`` unless ``image`` is an ``(H, W, 2) uint8`` array with even W."""
-    if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim != 3 or (
-        image.shape[2] != 2
-    ):
-        shape = getattr(image, "shape", None)
-        dtype = getattr(image, "dtype", type(image).__name__)
-        raise ValueError(f"{name}: expected (H, W, 2) uint8 YUYV, got {shape} {dtype}")
+    _check_channels(image, 2, "YUYV", name)
     if image.shape[1] % 2:
         raise ValueError(f"{name}: YUYV needs an even width, got {image.shape[1]}")
 

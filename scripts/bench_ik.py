@@ -20,15 +20,14 @@ Prints a table and writes JSON (``--json``, default ``runs/bench/ik.json``).
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import statistics
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import numpy as np
+from _benchlib import save_json
 
 from mocap.body import (
     BodyModel,
@@ -138,10 +137,7 @@ def main() -> int:
         "rows": rows,
         "filter_lag": lags,
     }
-    path = Path(args.json)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(doc, indent=2))
-    print(f"wrote {path}")
+    save_json(args.json, doc)
     return 0
 
 

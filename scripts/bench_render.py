@@ -19,16 +19,15 @@ Prints a table and writes JSON (``--json``, default ``runs/bench/render.json``).
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import statistics
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
+from _benchlib import save_json
 
 from mocap.studio import Studio, bgr_to_yuyv
 
@@ -90,10 +89,7 @@ def main() -> int:
         "target_met": worst <= target,
         "results": rows,
     }
-    path = Path(args.json)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(doc, indent=2))
-    print(f"wrote {path}")
+    save_json(args.json, doc)
     return 0
 
 

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import json
 import os
 import platform
 import shutil
@@ -37,7 +36,6 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 # numpy's OpenBLAS starts one spinning thread per core at import; on a 2-core machine that
@@ -50,6 +48,8 @@ try:
     import uvloop
 except ImportError:  # pragma: no cover - uvloop is a dependency on Linux
     uvloop = None  # type: ignore[assignment]
+
+from _benchlib import save_json
 
 from rpv_async.channel import Endpoint, FrameMeta, Link, LinkHandler
 
@@ -502,10 +502,7 @@ def main(argv: list[str] | None = None) -> int:
     results["machine"]["loadavg_after"] = os.getloadavg()
     results["targets"] = verdicts(results)
     print_table(results)
-    path = Path(args.json)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(results, indent=2))
-    print(f"wrote {path}")
+    save_json(args.json, results)
     return 0
 
 

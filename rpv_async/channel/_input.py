@@ -137,16 +137,20 @@ class InputChannel:
 
     # -- used by the link ---------------------------------------------------------------
 
-    def _payload_target(self, header: FrameHeader) -> memoryview:
-        if self._held[header.index]:
-            raise ProtocolError(f"producer reused buffer {header.index} before its credit "
-                                f"(frame {header.frame})", edge=self.edge)
-        return self.pool.views[header.index]
-
-    def _on_frame(self, h: FrameHeader) -> None:
+    def _check_free(self, h: FrameHeader) -> None:
+        """Refuse a frame whose buffer this consumer still holds (a producer bug/attack)."""
         if self._held[h.index]:
             raise ProtocolError(f"producer reused buffer {h.index} before its credit "
                                 f"(frame {h.frame})", edge=self.edge)
+
+    def _payload_target(self, header: FrameHeader) -> memoryview:
+        # Checked before the payload lands, so a bad producer cannot overwrite a held frame.
+        self._check_free(header)
+        return self.pool.views[header.index]
+
+    def _on_frame(self, h: FrameHeader) -> None:
+        # Again here: shm frames have no payload, so _payload_target never saw them.
+        self._check_free(h)
         now = time.monotonic()
         self._held[h.index] = True
         meta = FrameMeta(h.frame, h.capture_ts, h.hops, h.flags & ~FLAG_SHM)

@@ -41,6 +41,11 @@ __all__ = ["ConsumerPlan", "EdgePlan", "InputPlan", "NodePlan", "OutputPlan", "P
 Transport = Literal["local", "tcp"]
 
 
+def _in_share(frame: int, residue: int | None, modulus: int) -> bool:
+    """Whether ``frame`` falls in a round-robin share: all frames when ``residue`` is None."""
+    return residue is None or frame % modulus == residue
+
+
 @dataclass(frozen=True)
 class ConsumerPlan:
     """One consumer of an output: node ``pc``'s input ``input``.
@@ -56,7 +61,7 @@ class ConsumerPlan:
 
     def gets(self, frame: int) -> bool:
         """Whether frame number ``frame`` is delivered to this consumer."""
-        return self.residue is None or frame % self.modulus == self.residue
+        return _in_share(frame, self.residue, self.modulus)
 
 
 @dataclass(frozen=True)
@@ -158,7 +163,7 @@ class NodePlan:
 
     def processes(self, frame: int) -> bool:
         """Whether this node gets frame number ``frame`` (round-robin workers get 1 in k)."""
-        return self.residue is None or frame % self.modulus == self.residue
+        return _in_share(frame, self.residue, self.modulus)
 
 
 @dataclass(frozen=True)

@@ -104,11 +104,7 @@ class MemoryTransport(Transport):
             else:
                 self._inbox[0] = (data[n:], [])
             self._inbox_bytes -= n
-            self.bytes_received += n
-            try:
-                receiver.buffer_updated(n)
-            except Exception as exc:
-                self._abort(exc)
+            if not self._hand_over(receiver, n):
                 return
         if was_busy and self.peer is not None and not self.peer.busy:
             self.peer._writable()

@@ -278,15 +278,18 @@ class Transport(abc.ABC):
         for cb in callbacks:
             cb()
 
-    def _deliver(self, data_into: Callable[[memoryview], int]) -> bool:
-        """Read via ``data_into(buffer) -> nbytes`` into the receiver; False on EOF."""
-        receiver = self._receiver
-        assert receiver is not None
-        n = data_into(receiver.get_buffer())
-        if n == 0:
-            return False
+    def _hand_over(self, receiver: Receiver, n: int) -> bool:
+        """Count ``n`` bytes just written into ``receiver``'s buffer and tell it.
+
+        A receiver that raises (a protocol error) aborts the connection; returns False
+        then, so the caller stops reading.
+        """
         self.bytes_received += n
-        receiver.buffer_updated(n)
+        try:
+            receiver.buffer_updated(n)
+        except Exception as exc:
+            self._abort(exc)
+            return False
         return True
 
     def _finish(self, exc: BaseException | None) -> None:

@@ -48,11 +48,7 @@ class _Protocol(asyncio.BufferedProtocol):
     def buffer_updated(self, nbytes: int) -> None:
         owner = self.owner
         assert owner is not None and owner._receiver is not None
-        owner.bytes_received += nbytes
-        try:
-            owner._receiver.buffer_updated(nbytes)
-        except Exception as exc:
-            owner._abort(exc)
+        owner._hand_over(owner._receiver, nbytes)
 
     def eof_received(self) -> bool:
         return False  # close our side too

@@ -19,7 +19,7 @@ from collections.abc import Callable
 from typing import Any
 
 from rpv_async._exceptions import TransportError
-from rpv_async.transport._base import BytesLike, Transport
+from rpv_async.transport._base import BytesLike, Receiver, Transport
 
 __all__ = ["UnixListener", "UnixTransport", "connect_unix", "listen_unix"]
 
@@ -84,14 +84,7 @@ class UnixTransport(Transport):
             except Exception as exc:
                 self._abort(exc)
                 return
-            if n == 0:
-                self._abort(None)
-                return
-            self.bytes_received += n
-            try:
-                receiver.buffer_updated(n)
-            except Exception as exc:
-                self._abort(exc)
+            self._received(receiver, n)
             return
         try:
             buf = receiver.get_buffer()
@@ -112,14 +105,14 @@ class UnixTransport(Transport):
             self._abort(TransportError("too many file descriptors in one message",
                                        peer=self._peer))
             return
+        self._received(receiver, n)
+
+    def _received(self, receiver: Receiver, n: int) -> None:
+        """Hand ``n`` bytes just read into ``receiver``'s buffer over; 0 means EOF."""
         if n == 0:
             self._abort(None)
-            return
-        self.bytes_received += n
-        try:
-            receiver.buffer_updated(n)
-        except Exception as exc:
-            self._abort(exc)
+        else:
+            self._hand_over(receiver, n)
 
     # -- sending ------------------------------------------------------------------------
 

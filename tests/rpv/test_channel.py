@@ -73,6 +73,13 @@ async def _consumer(net: MemoryNetwork, pc: int, **kw: Any) -> tuple[Endpoint, L
     return ep, await net.connect("1", ep, **want)
 
 
+async def _publish(out: Any, frames: range, **kw: Any) -> None:
+    """Publish frames ``frames`` (contents left as they are) through output ``out``."""
+    for t in frames:
+        slot = await out.acquire()
+        out.publish(slot, FrameMeta(t), **kw)
+
+
 def _pattern(t: int) -> np.ndarray:
     return (np.arange(np.prod(SHAPE), dtype=np.uint32).reshape(SHAPE) * 7 + t).astype(np.uint8)
 
@@ -183,9 +190,7 @@ async def test_round_robin_and_latest_policy(net, producer) -> None:
     assert {f2.frame, f3.frame} == {0, 1}
     f2.release()
     f3.release()
-    for t in range(2, 5):
-        slot = await out.acquire()
-        out.publish(slot, FrameMeta(t), to=[workers[0]])
+    await _publish(out, range(2, 5), to=[workers[0]])
     target = l2.input if workers[0].peer_pc == 2 else l3.input
     assert target is not None
     while len(target) < 3:
@@ -405,9 +410,7 @@ async def test_a_silent_peer_is_dropped_after_the_handshake_timeout() -> None:
 async def test_input_channel_is_an_async_iterator_until_the_link_closes(net, producer) -> None:
     out = producer.outputs["out"]
     cons, link = await _consumer(net, 2)
-    for t in range(3):
-        slot = await out.acquire()
-        out.publish(slot, FrameMeta(t))
+    await _publish(out, range(3))
     assert link.input is not None
     got = []
     async for frame in link.input:
@@ -442,9 +445,7 @@ async def test_authorize_refuses_peers_the_plan_does_not_expect() -> None:
 async def test_release_from_a_worker_thread_returns_the_credit(net, producer) -> None:
     out = producer.outputs["out"]
     cons, link = await _consumer(net, 2)
-    for t in range(3):
-        slot = await out.acquire()
-        out.publish(slot, FrameMeta(t))
+    await _publish(out, range(3))
     assert link.input is not None
     frames = [await link.input.receive() for _ in range(3)]
     assert out.try_acquire() is None

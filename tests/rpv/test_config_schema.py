@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+import pytest
 import yaml
 
 from rpv_async.config._render import connection_schema, schema_text
@@ -55,8 +56,16 @@ def _keys_allowed(schema: dict[str, Any], node: dict[str, Any], data: Any) -> No
 
 def test_examples_fit_the_schema() -> None:
     schema = connection_schema()
-    for path in sorted(CONFIGS.glob("*.yaml")):
+    paths = sorted(CONFIGS.glob("*.yaml"))
+    assert paths, f"no example configs in {CONFIGS}"  # else the loop proves nothing
+    for path in paths:
         _keys_allowed(schema, schema, yaml.safe_load(path.read_text()))
+    # The checker itself must be able to fail: a stray key, top level and nested.
+    example = yaml.safe_load(paths[0].read_text())
+    with pytest.raises(AssertionError):
+        _keys_allowed(schema, schema, {**example, "bogus": 1})
+    with pytest.raises(AssertionError):
+        _keys_allowed(schema, schema, {**example, "cluster": {**example["cluster"], "bogus": 1}})
 
 
 def test_schema_spells_the_yaml_words() -> None:

@@ -32,7 +32,13 @@ from rpv_async import wire
 from rpv_async._exceptions import HandshakeError, TransportError
 from rpv_async.channel import Endpoint, InputChannel, Link, LinkHandler, OutputChannel
 from rpv_async.config import Connection, ConsumerPlan, DelaySpec, OutputRef, Plan
-from rpv_async.node._links import CONNECT_TIMEOUT, FrameMeta, ReceivedFrame, WriteSlot
+from rpv_async.node._links import (
+    CONNECT_TIMEOUT,
+    FrameMeta,
+    ReceivedFrame,
+    WriteSlot,
+    control_peers,
+)
 
 __all__ = ["ChannelLinks"]
 
@@ -147,13 +153,7 @@ class ChannelLinks:
                 delay = ispec.delay if ispec.delay is not None and (
                     ispec.delay.source is None or ispec.delay.source == ref) else None
                 self.edges.append(_Edge(iname, ref, delay))
-        me_peers = {conn.cluster.sync} | set(me.fss_from) | set(me.fss_to)
-        me_peers |= set(me.async_predecessors) | set(me.async_successors)
-        me_peers |= set(me.predecessors) | set(me.successors)
-        if me.is_sync:
-            me_peers |= set(conn.nodes)
-        me_peers.discard(pc)
-        self.peers = me_peers
+        self.peers = control_peers(conn, plan, pc)
         self.control: dict[int, Link] = {}
         self._sock_path: str | None = None
         self.started = False

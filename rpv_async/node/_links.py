@@ -39,7 +39,8 @@ from rpv_async._exceptions import HandshakeError, ProtocolError, TransportError
 from rpv_async.channel import FrameMeta  # the one frame-metadata type of the runtime
 from rpv_async.config import Connection, ConsumerPlan, InputSpec, OutputRef, OutputSpec, Plan
 
-__all__ = ["FrameMeta", "InputEdge", "Links", "OutputPort", "ReceivedFrame", "WriteSlot"]
+__all__ = ["FrameMeta", "InputEdge", "Links", "OutputPort", "ReceivedFrame", "WriteSlot",
+           "control_peers"]
 
 log = logging.getLogger(__name__)
 
@@ -50,6 +51,19 @@ CONNECT_TIMEOUT = 15.0
 def _bytes_view(arr: NDArray[Any]) -> memoryview:
     """A flat byte memoryview of a C-contiguous array (no copy)."""
     return memoryview(arr.reshape(-1).view(np.uint8))  # type: ignore[arg-type]
+
+
+def control_peers(conn: Connection, plan: Plan, pc: int) -> set[int]:
+    """The PCs node ``pc`` keeps a control link with (FSS, async data, start-up, completion):
+    the sync PC, FSS and async neighbours, frame neighbours; the sync PC talks to everyone."""
+    me = plan.node(pc)
+    peers = {conn.cluster.sync} | set(me.fss_from) | set(me.fss_to)
+    peers |= set(me.async_predecessors) | set(me.async_successors)
+    peers |= set(me.predecessors) | set(me.successors)
+    if me.is_sync:
+        peers |= set(conn.nodes)
+    peers.discard(pc)
+    return peers
 
 
 @dataclass
@@ -132,13 +146,15 @@ class OutputPort:
         targets = [c for c in self.consumers if c.gets(meta.frame)]
         pending: set[tuple[int, str]] = set()
         payload = _bytes_view(slot.array) if slot.array.nbytes else b""
+        header: bytes | None = None  # the same for every consumer: encoded once, if needed
         for c in targets:
             conn = self._conns.get((c.pc, c.input))
             if conn is None or conn.closed:
                 continue
-            header = wire.encode_frame_header(
-                meta.frame, meta.capture_ts, hops, meta.flags, self.spec.shape, self._wire_dtype,
-                slot.index, sent_ts, self.spec.nbytes)
+            if header is None:
+                header = wire.encode_frame_header(
+                    meta.frame, meta.capture_ts, hops, meta.flags, self.spec.shape,
+                    self._wire_dtype, slot.index, sent_ts, self.spec.nbytes)
             conn.send(header, payload)
             pending.add((c.pc, c.input))
         if pending:
@@ -444,14 +460,7 @@ class Links:
 
     # -- topology -----------------------------------------------------------------------
     def _control_peers(self) -> set[int]:
-        me = self.plan.node(self.pc)
-        peers = {self.conn.cluster.sync} | set(me.fss_from) | set(me.fss_to)
-        peers |= set(me.async_predecessors) | set(me.async_successors)
-        peers |= set(me.predecessors) | set(me.successors)
-        if me.is_sync:
-            peers |= set(self.conn.nodes)
-        peers.discard(self.pc)
-        return peers
+        return control_peers(self.conn, self.plan, self.pc)
 
     def _count_accepts(self) -> int:
         frame_consumers = sum(len(p.consumers) for p in self.outputs.values())

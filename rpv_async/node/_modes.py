@@ -143,10 +143,10 @@ class _Processor:
                 need = min(need, node.spec.min_sources)
             if len(got) >= need:
                 continue
-            if f in node.skipped[name] and status == "ok":
+            if f not in node.skipped[name]:
+                status = "missing"  # outranks "upstream": the frame may still come
+            elif status == "ok":
                 status = "upstream"
-            elif status in ("ok", "upstream") and f not in node.skipped[name]:
-                status = "missing"
         return status, arrivals
 
     def build_inputs(self, f: int) -> tuple[Inputs, float, list[tuple[int, float]], int]:
@@ -155,9 +155,6 @@ class _Processor:
         arrays: dict[str, Any] = {}
         metas: dict[str, Any] = {}
         missing: dict[str, tuple[str, ...]] = {}
-        capture = 0.0
-        hops: list[tuple[int, float]] = []
-        flags = 0
         for name, ispec in node.spec.inputs.items():
             frames = node.store[name]
 
@@ -187,13 +184,25 @@ class _Processor:
                 missing[name] = absent
             if due:
                 metas[name] = due[0].meta
-                first = min(due, key=lambda rf: rf.meta.capture_ts)
-                if not capture or first.meta.capture_ts < capture:
-                    capture = first.meta.capture_ts
-                    hops = list(first.meta.hops)
-                for rf in due:
-                    flags |= rf.meta.flags & wire.FLAG_INCOMPLETE
+        capture, hops, flags = self.origin(f)
         return Inputs(f, arrays, metas, bool(flags), missing), capture, hops, flags
+
+    def origin(self, f: int) -> tuple[float, list[tuple[int, float]], int]:
+        """Frame f's earliest capture time (0.0: none), that frame's hops, INCOMPLETE flag."""
+        capture = 0.0
+        hops: list[tuple[int, float]] = []
+        flags = 0
+        for frames in self.node.store.values():
+            due = frames.get(f)
+            if not due:
+                continue
+            first = min(due, key=lambda rf: rf.meta.capture_ts)
+            if not capture or first.meta.capture_ts < capture:
+                capture = first.meta.capture_ts
+                hops = list(first.meta.hops)
+            for rf in due:
+                flags |= rf.meta.flags & wire.FLAG_INCOMPLETE
+        return capture, hops, flags
 
     def prune(self, f: int) -> None:
         """Release frames no ``user`` call will need after frame ``f`` was decided."""
@@ -228,6 +237,16 @@ class _Processor:
         self.node.skip_downstream(f, reason)
 
     # -- running user -------------------------------------------------------------------
+    def try_job(self, f: int, fss: float, due: float, arrivals: dict[str, float]
+                ) -> _Job | None:
+        """The job of frame f if a send buffer is free now; else f is pruned and dropped."""
+        slots = self.try_slots()
+        if slots is None:
+            self.prune(f)
+            self.drop(f, "not_captured" if self.is_source else "no_buffer", fss, arrivals)
+            return None
+        return self.make_job(f, fss, due, slots, arrivals)
+
     def make_job(self, f: int, fss: float, due: float, slots: dict[str, WriteSlot],
                  arrivals: dict[str, float]) -> _Job:
         inputs, capture, hops, flags = self.build_inputs(f)
@@ -354,12 +373,9 @@ class _DataMissing(_Processor):
             self.drop(f, "late_transfer" if status == "missing" else "upstream", fss,
                       arrivals)
             return
-        slots = self.try_slots()
-        if slots is None:
-            self.prune(f)
-            self.drop(f, "not_captured" if self.is_source else "no_buffer", fss, arrivals)
+        job = self.try_job(f, fss, due, arrivals)
+        if job is None:
             return
-        job = self.make_job(f, fss, due, slots, arrivals)
         assert self.tg is not None
         self.busy = self.tg.create_task(self._process(job), name=f"user-{f}")
         self.prune(f)
@@ -491,12 +507,9 @@ class _IncompleteData(_Processor):
             self.prune(f)
             self.send_fallback(f, fss, due, arrivals, None)
             return
-        slots = self.try_slots()
-        if slots is None:
-            self.prune(f)
-            self.drop(f, "not_captured" if self.is_source else "no_buffer", fss, arrivals)
+        job = self.try_job(f, fss, due, arrivals)
+        if job is None:
             return
-        job = self.make_job(f, fss, due, slots, arrivals)
         self.worker = tg.create_task(self.run_user(job), name=f"user-{f}")
         in_time = await self._until(self.worker, deadline)
         self.prune(f)
@@ -535,7 +548,7 @@ class _IncompleteData(_Processor):
         if job is not None:
             capture, hops = job.capture_ts, job.hops
         else:
-            _, capture, hops, _ = self.build_inputs(f)
+            capture, hops, _ = self.origin(f)  # not build_inputs: no user call reads them
             if self.is_source or not capture:
                 capture = due
         fallback = _Job(f, fss, due, slots, Inputs(f, {}, {}, True), capture, hops,

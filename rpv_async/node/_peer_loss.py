@@ -91,9 +91,6 @@ class PeerLoss:
                               and node.spec.min_sources is not None)
 
     # -- queries ------------------------------------------------------------------------
-    def is_optional(self, pc: int) -> bool:
-        return pc in self.optional
-
     def restartable(self, pc: int) -> bool:
         """Whether a lost ``pc`` will be started again (``restart: true``, or the
         launcher's ``--restart-lost``): its peers then re-open their links to it."""

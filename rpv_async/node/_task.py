@@ -28,7 +28,6 @@ from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
@@ -299,8 +298,3 @@ def readonly(array: NDArray[Any]) -> NDArray[Any]:
     view = array.view()
     view.flags.writeable = False
     return view
-
-
-def as_array(value: Any) -> NDArray[Any]:
-    """``value`` as a contiguous ndarray (async payloads)."""
-    return np.ascontiguousarray(value)

@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from rpv_async.node._task import AsyncInputs, Inputs, Outputs, TaskDef, register
 from rpv_async.node._verdict import percentiles
 from rpv_async.tasks.examples import noise
+from rpv_async.wire import FLAG_INCOMPLETE
 
 __all__ = ["check_pattern", "classify", "fill_pattern"]
 
@@ -271,7 +272,7 @@ def _sink_user(inputs: Inputs, outputs: Outputs, async_inputs: AsyncInputs,
         for arr in arrays:
             if arr is None:
                 continue
-            if meta is not None and meta.flags & 1:
+            if meta is not None and meta.flags & FLAG_INCOMPLETE:
                 kind = classify(arr, f)
                 state.incomplete[kind] += 1
                 state.incomplete_frames[f] = kind

@@ -41,8 +41,11 @@ import numpy as np
 from mocap.track2d import POINT_NAMES, BackgroundModel, SkinModel, Tracker
 
 
-def _stats(err: np.ndarray) -> dict[str, float]:
-    """err: distances of visible points, NaN = not detected."""
+def _stats(err: np.ndarray, false_visible: int = 0) -> dict[str, float]:
+    """err: distances of visible points, NaN = not detected; ``false_visible``: points
+    the ground truth marks hidden that the tracker reported visible (not in the errors:
+    the truth has no visible point to compare with, but a rule that reports everything
+    visible would show here)."""
     found = err[np.isfinite(err)]
     if len(err) == 0:
         return {"n": 0}
@@ -52,6 +55,7 @@ def _stats(err: np.ndarray) -> dict[str, float]:
         "p95_px": float(np.percentile(found, 95)) if len(found) else float("nan"),
         "detection_rate": float(len(found) / len(err)),
         "within_4px": float(np.mean(np.nan_to_num(err, nan=1e9) <= 4.0)),
+        "false_visible": int(false_visible),
     }
 
 
@@ -88,7 +92,8 @@ def run_motion(
             times.append((time.perf_counter() - t0) * 1e3)
             prev2, prev = prev, gt.uv[c]
             err = np.linalg.norm(obs.positions - gt.uv[c], axis=1)
-            rows.append(np.where(gt.visible[c], err, -1.0))  # -1: not visible, not counted
+            # -1: not visible, not counted; -2: not visible but reported visible.
+            rows.append(np.where(gt.visible[c], err, np.where(obs.visible, -2.0, -1.0)))
     return np.array(rows), times
 
 
@@ -113,8 +118,9 @@ def run_motion_integrator(motion: str, frames: int, seed: int) -> tuple[np.ndarr
             # A point the tracker itself reports not visible (ambiguous) counts as not found.
             err = np.where(obs.visible, err, np.nan)
             perr = np.linalg.norm(pipe.last_views.uv[c] - gt.uv[c], axis=1)
+            hidden = np.concatenate([np.where(obs.visible, -2.0, -1.0), np.full(6, -1.0)])
             rows.append(np.where(np.concatenate([gt.visible[c]] * 2),
-                                 np.concatenate([err, perr]), -1.0))
+                                 np.concatenate([err, perr]), hidden))
     return np.array(rows), times
 
 
@@ -136,7 +142,8 @@ def main() -> int:
                               "pred_noise_px": args.pred_noise, "cameras": 6, "motions": {}}
     pooled: list[np.ndarray] = []
     all_times: list[float] = []
-    header = f"{'motion':8s} {'point':11s} {'n':>6s} {'median':>7s} {'p95':>7s} {'det%':>6s} {'<=4px%':>7s}"
+    header = (f"{'motion':8s} {'point':11s} {'n':>6s} {'median':>7s} {'p95':>7s} {'det%':>6s} "
+              f"{'<=4px%':>7s} {'falsevis':>8s}")
     print(f"track2d accuracy vs studio ground truth: {args.frames} frames x 6 cameras, "
           f"seed {args.seed}, mode {args.mode}, prediction noise {args.pred_noise} px")
     print(header)
@@ -155,24 +162,27 @@ def main() -> int:
         entry: dict[str, Any] = {}
         for i, name in enumerate([*POINT_NAMES, "all"]):
             err = rows[~(rows[:, i] < 0), i] if name != "all" else rows[~(rows < 0)]
-            s = _stats(err)
+            fv = (rows[:, i] == -2) if name != "all" else (rows == -2)
+            s = _stats(err, int(np.count_nonzero(fv)))
             entry[name] = s
             if s.get("n"):
                 print(f"{motion:8s} {name:11s} {s['n']:6d} {s['median_px']:7.2f} "
                       f"{s['p95_px']:7.2f} {100 * s['detection_rate']:6.1f} "
-                      f"{100 * s['within_4px']:7.1f}")
+                      f"{100 * s['within_4px']:7.1f} {s['false_visible']:8d}")
         entry["update_ms_median"] = float(np.median(times))
         report["motions"][motion] = entry
     rows = np.concatenate(pooled)
     # -1 = not visible (not counted); NaN = visible but not found (counted as a miss).
-    overall = {name: _stats(rows[~(rows[:, i] < 0), i]) for i, name in enumerate(POINT_NAMES)}
-    overall["all"] = _stats(rows[~(rows < 0)])
+    overall = {name: _stats(rows[~(rows[:, i] < 0), i], int(np.count_nonzero(rows[:, i] == -2)))
+               for i, name in enumerate(POINT_NAMES)}
+    overall["all"] = _stats(rows[~(rows < 0)], int(np.count_nonzero(rows == -2)))
     report["overall"] = overall
     report["update_ms_median"] = float(np.median(all_times))
     for name in [*POINT_NAMES, "all"]:
         s = overall[name]
         print(f"{'ALL':8s} {name:11s} {s['n']:6d} {s['median_px']:7.2f} {s['p95_px']:7.2f} "
-              f"{100 * s['detection_rate']:6.1f} {100 * s['within_4px']:7.1f}")
+              f"{100 * s['detection_rate']:6.1f} {100 * s['within_4px']:7.1f} "
+              f"{s['false_visible']:8d}")
     a = overall["all"]
     print(f"targets: median {a['median_px']:.2f} <= 1.5 px "
           f"[{'ok' if a['median_px'] <= 1.5 else 'MISS'}], p95 {a['p95_px']:.2f} <= 4 px "

@@ -17,7 +17,9 @@ silhouette row ``y_b`` is found, and the foot is the centroid of the silhouette 
 ``y_b - foot_height`` down to ``y_b`` in a column window around the prediction. Feet closer
 than their windows share pixels by the nearer prediction (in 2-D: from a camera looking
 down, the nearer foot of a pair one behind the other is the lower one). Without predictions the person is
-taken to face the camera, so the left foot is the one on the image's right.
+taken to face the camera, so the left foot is the one on the image's right. With the colour
+image, two feet in one blob one behind the other are told apart by the shoes
+(:func:`_shoe_split`), so the farther one is measured instead of flagged.
 
 Coordinates are ROI-local OpenCV pixels ``(x, y)``.
 """
@@ -25,6 +27,7 @@ Coordinates are ROI-local OpenCV pixels ``(x, y)``.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import cv2
 import numpy as np
@@ -32,7 +35,7 @@ from numpy.typing import NDArray
 
 from ._cv import compare
 
-__all__ = ["feet_points", "feet_with_doubt", "torso_point"]
+__all__ = ["feet_detail", "feet_points", "feet_with_doubt", "torso_point"]
 
 
 def torso_point(
@@ -164,6 +167,136 @@ def _window_feet(
     return [_foot_in(fx[sel], fy[sel], fh) if sel.any() else None for sel in near]
 
 
+#: Levels (share of the way from the trousers' colour to the shoes' most shoe-like) at
+#: which the shoe pixels are cut into cores, lowest first, until two of them separate.
+_CORE_LEVELS = (0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
+
+
+def _shoe_split(
+    blob: NDArray[np.bool_],
+    bgr: NDArray[np.uint8],
+    y_top: int,
+    pred: NDArray[np.float64],
+    fh: float,
+    gate: float,
+    *,
+    min_contrast: float = 20.0,
+    min_share: float = 0.15,
+) -> tuple[str, list[tuple[NDArray[np.float64], NDArray[np.float64], float]]] | None:
+    """Two feet in one silhouette blob, one behind the other, told apart by the shoes.
+
+    ``blob`` ``(h, W)`` is the blob's mask in the feet band (its first row is ROI row
+    ``y_top``), ``bgr`` the band's colours. The blob's lowest two rows are sole (shoe),
+    its top two rows trouser leg; each pixel's colour is placed on the line from the
+    trousers' median colour (0) to the sole's (1), and it is *shoe* above 0.5. Where the
+    two shoes overlap in the image, the shaded rims between them lie lower on that line
+    than their middles: cutting the shoe pixels at rising levels (:data:`_CORE_LEVELS`
+    times the 95th percentile) until the two largest cores separate (the
+    smaller at least ``min_share`` of the larger), and giving every shoe pixel to its
+    nearest core, splits the pixels between the feet without the prediction. The cores
+    are paired with ``pred`` ``(2, 2)`` (the smaller summed distance; each within
+    ``gate`` px).
+
+    Returns ``("overlap", feet)`` with per foot (prediction order) ``(mean, cov,
+    count)``: for the farther foot (the higher prediction) the centroid of its shoe
+    pixels (its lower part is hidden by the nearer foot, which the sole-band rule would
+    need; on the studio the visible shoe's centroid is within 0.5 px of the projected
+    foot centre), for the nearer the sole-band rule (:func:`_foot_in`) on the silhouette
+    pixels nearest its core (shank included, as for a foot seen alone).
+    ``("apart", [])`` when the shoes do not touch in the image (two shoe regions, the
+    smaller at least ``min_share`` of the larger, one near each prediction): the
+    farther foot is not behind the nearer's shoe, and the caller's window estimate
+    stands unflagged (the shoe's own centroid would not do: the nearer leg's shank
+    often hides its heel, 3.6 px median on the studio's `walk`, against 1.9 px for the
+    window). ``None`` when the sole's and the trousers' colours are less than
+    ``min_contrast`` apart (BGR, Euclidean) or nothing separates the feet.
+    """
+    ys, xs = np.nonzero(blob)
+    if len(ys) < 20:
+        return None
+    col = bgr[ys, xs].astype(np.float32)
+    trousers = np.median(col[ys <= ys.min() + 1], axis=0)
+    axis = np.median(col[ys >= ys.max() - 1], axis=0) - trousers
+    contrast = float(np.sqrt(axis @ axis))
+    if contrast < min_contrast:
+        return None
+    # Each colour's place on the line from the trousers' (0) to the sole's (1): for light
+    # shoes and dark trousers, the brightness.
+    t = (col - trousers) @ (axis / (contrast * contrast))
+    peak = float(np.percentile(t, 95))
+    if peak < 0.5:
+        return None
+    is_shoe = t > 0.5
+    shoe = np.zeros(blob.shape, np.uint8)
+    shoe[ys[is_shoe], xs[is_shoe]] = 1
+    n_shoe, shoe_labels, shoe_stats, shoe_cents = cv2.connectedComponentsWithStats(
+        shoe, connectivity=8
+    )
+    if n_shoe < 2:
+        return None
+    if n_shoe > 2:
+        # The shoes do not touch: two feet for sure, the farther one not behind the
+        # nearer's shoe (though its heel may be behind the nearer leg's shank).
+        a, b = (np.argsort(-shoe_stats[1:, cv2.CC_STAT_AREA]) + 1)[:2]
+        if shoe_stats[b, cv2.CC_STAT_AREA] < min_share * shoe_stats[a, cv2.CC_STAT_AREA]:
+            return None
+        two = shoe_cents[[a, b]] + (0.0, float(y_top))
+        d = [[float(np.hypot(*(two[j] - pred[i]))) for j in range(2)] for i in range(2)]
+        best = min(d[0][0] + d[1][1], d[0][1] + d[1][0])
+        worst = max(min(d[0][0], d[0][1]), min(d[1][0], d[1][1]))
+        if worst > gate or best > 2 * gate:
+            return None
+        return "apart", []
+    level = np.zeros(blob.shape, np.float32)
+    level[ys, xs] = t
+    for lev in _CORE_LEVELS:
+        core = cv2.bitwise_and(compare(level, lev * peak, cv2.CMP_GT), shoe)
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(core, connectivity=4)
+        if n < 3:
+            continue
+        a, b = (np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1)[:2]
+        if stats[b, cv2.CC_STAT_AREA] < min_share * stats[a, cv2.CC_STAT_AREA]:
+            continue
+        # Every pixel to its nearest core (a Voronoi split by distance labels).
+        seeds = np.where((labels == a) | (labels == b), 0, 255).astype(np.uint8)
+        _, near = cv2.distanceTransformWithLabels(
+            seeds, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
+        )
+        sy, sx = np.nonzero(seeds == 0)
+        lut = np.zeros(int(near.max()) + 1, np.int32)
+        lut[near[sy, sx]] = labels[sy, sx]
+        owner = lut[near]
+        sides = []
+        for comp in (a, b):
+            mine = owner == comp
+            sy, sx = np.nonzero(mine & (shoe > 0))
+            if len(sx) < 3:
+                return None
+            shoe_px = (sx.astype(np.float64), (sy + y_top).astype(np.float64))
+            by_, bx_ = np.nonzero(mine & blob)
+            sides.append((shoe_px, (bx_.astype(np.float64), (by_ + y_top).astype(np.float64))))
+        cents = [np.array([sp[0].mean(), sp[1].mean()]) for sp, _ in sides]
+        d = [[float(np.hypot(*(cents[j] - pred[i]))) for j in range(2)] for i in range(2)]
+        if d[0][1] + d[1][0] < d[0][0] + d[1][1]:
+            sides.reverse()
+            d = [d[0][::-1], d[1][::-1]]
+        if d[0][0] > gate or d[1][1] > gate:
+            return None
+        far = int(np.argmin(pred[:, 1]))
+        out = []
+        for i, (shoe_px, sil_px) in enumerate(sides):
+            if i == far:
+                px, py = shoe_px
+                mean = np.array([px.mean(), py.mean()])
+                dx, dy = px - mean[0], py - mean[1]
+                cov = np.array([[dx @ dx, dx @ dy], [dx @ dy, dy @ dy]]) / len(px)
+                out.append((mean, cov + np.eye(2) / 12, float(len(px))))
+            else:
+                out.append(_foot_in(sil_px[0], sil_px[1], fh))
+        return "overlap", out
+    return None
+
+
 def feet_points(
     silhouette: NDArray[np.uint8],
     predicted: NDArray[np.floating] | None,
@@ -186,14 +319,34 @@ def feet_with_doubt(
     silhouette: NDArray[np.uint8],
     predicted: NDArray[np.floating] | None,
     body_height: float,
+    **options: Any,
+) -> tuple[
+    NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]
+]:
+    """Left and right foot from ``silhouette`` ``(H, W)`` uint8, with a doubt flag; see
+    :func:`feet_detail` (this is it without the last value).
+
+    Returns ``(positions (2, 2) NaN = not found, covariances (2, 2, 2), areas (2,),
+    ambiguous (2,) bool)``.
+    """
+    return feet_detail(silhouette, predicted, body_height, **options)[:4]
+
+
+def feet_detail(
+    silhouette: NDArray[np.uint8],
+    predicted: NDArray[np.floating] | None,
+    body_height: float,
     *,
     window: float = 0.045,
     foot_height: float = 0.085,
     band: float = 0.16,
     overlap: float = 0.035,
     side_by_side: float = 2.0,
+    bgr: NDArray[np.uint8] | None = None,
+    far_share: float = 0.45,
 ) -> tuple[
-    NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]
+    NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_],
+    NDArray[np.bool_],
 ]:
     """Left and right foot from ``silhouette`` ``(H, W)`` uint8.
 
@@ -223,17 +376,26 @@ def feet_with_doubt(
     Args:
         predicted: ``(2, 2)`` predicted (left, right) foot positions, NaN rows unknown.
         body_height: the person's height in pixels (the bounding-box height).
+        bgr: ``(H, W, 3)`` uint8 colour image of the same ROI, or ``None``. With it, a
+            foot behind the other is told from the nearer by the shoes
+            (:func:`_shoe_split`) where they differ from the trousers, and not marked
+            ambiguous: shoes touching in the image, both measured on their own pixels
+            (the farther still ambiguous when its shoe shows fewer pixels than
+            ``far_share`` times the nearer's sole band); shoes apart, the window
+            estimates stand.
 
     Returns ``(positions (2, 2) NaN = not found, covariances (2, 2, 2), areas (2,),
-    ambiguous (2,) bool)``.
+    ambiguous (2,) bool, apart (2,) bool)``; *apart*: the foot was measured on a blob of
+    its own (two blobs in the band), not on pixels shared with the other foot.
     """
     pos = np.full((2, 2), np.nan)
+    apart = np.zeros(2, bool)
     ambiguous = np.zeros(2, bool)
     covs = np.full((2, 2, 2), np.nan)
     areas = np.zeros(2)
     rows = np.flatnonzero(silhouette.any(axis=1)) if silhouette.size else np.zeros(0, np.intp)
     if len(rows) == 0:
-        return pos, covs, areas, ambiguous
+        return pos, covs, areas, ambiguous, apart
     hw = max(3.0, window * body_height)
     fh = max(2.0, foot_height * body_height)
     y_low = int(rows[-1])
@@ -263,6 +425,7 @@ def feet_with_doubt(
         else:
             swap = feet[0][0][0] < feet[1][0][0]  # left foot on the image's right
         result = [feet[1], feet[0]] if swap else [feet[0], feet[1]]
+        apart[:] = True
     elif len(pixels) == 1:
         fx, fy = pixels[0]
         if not known.any():
@@ -290,11 +453,31 @@ def feet_with_doubt(
             elif dx >= side_by_side * dy:
                 result = _window_feet(fx, fy, pred, hw, fh)
             else:
-                # Both windows, so the pixels nearer the farther foot's prediction stay out
-                # of the nearer foot; then the farther is dropped.
+                # One foot behind the other. Where the shoes show it, each foot is
+                # measured on its own pixels; else both windows, so the pixels nearer the
+                # farther foot's prediction stay out of the nearer foot, and the farther
+                # is flagged.
                 result = _window_feet(fx, fy, pred, hw, fh)
-                ambiguous[int(np.argmin(pred[:, 1]))] = True
+                shoes = None
+                if bgr is not None:
+                    shoes = _shoe_split(labels == blobs[0], bgr[y_top : y_low + 1], y_top,
+                                        pred, fh, 2.0 * hw)
+                if shoes is None:
+                    ambiguous[int(np.argmin(pred[:, 1]))] = True
+                elif shoes[0] == "overlap":
+                    # The shoes tell the feet apart: both measured on their own pixels.
+                    far = int(np.argmin(pred[:, 1]))
+                    own = shoes[1]
+                    result = list(own)
+                    # Less shoe showing than 0.45 of the nearer foot's sole band: most of
+                    # the farther shoe is hidden (the nearer leg's shank across its heel
+                    # when walking; shares 0.1-0.43 on the studio), and its centroid slides
+                    # 3-6 px toward the toe (0.1-1.2 px at shares 0.53-0.73 standing).
+                    ambiguous[far] = own[far][2] < far_share * own[1 - far][2]
+                    # Not *apart*: the two feet's pixels touch, so a foot the integration
+                    # node predicts hidden stays flagged occluded (letting the tracker
+                    # overrule it here sent the studio's `cross` hands astray in 3-D).
     for i, r in enumerate(result):
         if r is not None:
             pos[i], covs[i], areas[i] = r
-    return pos, covs, areas, ambiguous
+    return pos, covs, areas, ambiguous, apart

@@ -12,7 +12,9 @@
    head-to-feet line from the silhouette's torso region (averaged with a point placed from
    the head blob by body proportions), its position along that line a fixed fraction of
    the way from the head to the feet;
-5. occlusion: a blob predicted invisible keeps its initial ellipse and is flagged;
+5. occlusion: a blob predicted invisible keeps its initial ellipse and is flagged, unless
+   the image shows all of it (a skin blob at its whole size touching no other skin, a foot
+   in a blob of its own: the Z-buffer prediction is conservative);
 6. doubt: a point found but unreliable in this view (the farther of two feet one behind
    the other, a head with an arm across it) is reported not ``visible``, so the
    integration node leaves this view out for it.
@@ -47,7 +49,7 @@ from ._blobs import (
 )
 from ._cv import compare, u8
 from ._frames import to_bgr
-from ._silhouette_points import feet_with_doubt, torso_point
+from ._silhouette_points import feet_detail, torso_point
 from ._skin import SkinModel
 
 __all__ = ["POINT_NAMES", "Observation2D", "Tracker"]
@@ -81,7 +83,8 @@ class Observation2D:
         visible: ``(6,)`` bool, found, not occluded, and not judged unreliable in this
             view (the farther of two feet one behind the other, a head with an arm
             across it): the points the integration node should use.
-        occluded: ``(6,)`` bool, predicted occluded: position from the initial ellipse.
+        occluded: ``(6,)`` bool, predicted occluded (and not seen whole after all, see
+            ``Tracker(reveal_share=...)``): position from the initial ellipse.
         contours: six ``(M, 2)`` float32 outlines in image pixels, for display (empty when
             not found; skin blobs only).
         bbox: the person's bounding box ``(x, y, w, h)`` or ``None``.
@@ -128,6 +131,21 @@ def _covered_fraction(
     return float(max(body - bare, 0) / body)
 
 
+def _touches_other(
+    pts: NDArray[np.float64], xy: NDArray[np.float64], labels: NDArray[np.intp], k: int
+) -> bool:
+    """Whether the bounding box of blob ``k``'s pixels ``pts``, grown by 2 px, meets
+    another blob's labelled pixels (``xy`` with ``labels``): skin on skin, where the
+    labelling split, not the blob's outline, sets its size."""
+    other = (labels >= 0) & (labels != k)
+    if not other.any():
+        return False
+    lo, hi = pts.min(axis=0) - 2.0, pts.max(axis=0) + 2.0
+    o = xy[other]
+    inside = (o[:, 0] >= lo[0]) & (o[:, 0] <= hi[0]) & (o[:, 1] >= lo[1]) & (o[:, 1] <= hi[1])
+    return bool(inside.any())
+
+
 class Tracker:
     """Stateful 2-D tracker for one camera.
 
@@ -165,6 +183,16 @@ class Tracker:
             silhouette (an arm or sleeve across the face) is reported not visible.
         torso_lower_from: the median column is taken over the region's pixels at least
             this many torso radii below the head (0 = the whole region).
+        shoe_split: two feet in one silhouette blob, one behind the other, are told
+            apart by the shoes' colour (``feet_with_doubt(bgr=...)``), so the
+            farther is measured and reported visible instead of flagged ambiguous.
+        reveal_share: a skin blob predicted occluded whose labelled skin still covers at
+            least this share of its size when last seen whole (the area of a uniform
+            ellipse, ``4 pi sqrt(det Sigma)``), and does not touch another skin blob
+            (skin on skin, a hand over the face, is the labelling's call), is in plain
+            view after all (the integration node's Z-buffer is conservative: a hand
+            hanging beside the torso): it is measured as usual and not flagged occluded
+            (0 = never).
     """
 
     def __init__(
@@ -186,6 +214,8 @@ class Tracker:
         torso_across: float = 1.0,
         head_cover: float = 0.28,
         torso_lower_from: float = 0.0,
+        shoe_split: bool = True,
+        reveal_share: float = 0.8,
     ) -> None:
         self.skin_model = skin_model
         self.background = background
@@ -203,6 +233,8 @@ class Tracker:
         self.torso_across = torso_across
         self.head_cover = head_cover
         self.torso_lower_from = torso_lower_from
+        self.shoe_split = shoe_split
+        self.reveal_share = reveal_share
         self.last_head_cover = 0.0
         self.reset()
 
@@ -433,6 +465,11 @@ class Tracker:
             mu0 = pts.mean(axis=0)
             d = pts - mu0
             cov0 = d.T @ d / len(pts) + _PIXEL_VAR
+            if (occluded[i] and self.reveal_share > 0 and np.isfinite(self._cov[i]).all()
+                    and not _touches_other(pts, xy, labels, k)):
+                whole = 4.0 * math.pi * math.sqrt(max(float(np.linalg.det(self._cov[i])), 0.0))
+                if whole > 0 and len(pts) >= self.reveal_share * whole:
+                    occluded[i] = False  # predicted hidden, but all of it shows
             if occluded[i]:
                 # 3.3.5: no boundary search for a hidden blob; its initial ellipse stands.
                 contour = ellipse_points(mu0, cov0, self.n_points)[0].astype(np.float32)
@@ -470,9 +507,15 @@ class Tracker:
             head = pred_roi[1]
         elif np.isfinite(head).all() and conf[1] >= 0.9 and areas[1] >= 30 and not ambiguous[1]:
             head_cov = covs[1]
-        fpos, fcov, farea, fdoubt = feet_with_doubt(sil_roi, pred_roi[list(_FEET)], float(bh))
+        fpos, fcov, farea, fdoubt, fapart = feet_detail(
+            sil_roi, pred_roi[list(_FEET)], float(bh),
+            bgr=bgr[y0:y1, x0:x1] if self.shoe_split else None,
+        )
         for k, i in enumerate(_FEET):
             if np.isfinite(fpos[k]).all():
+                if occluded[i] and fapart[k] and self.reveal_share > 0:
+                    # Predicted hidden, but measured on pixels of its own: in view after all.
+                    occluded[i] = False
                 positions[i] = fpos[k] + origin
                 covs[i], areas[i] = fcov[k], farea[k]
                 # A foot hidden behind the other in this view: a rough position, flagged.

@@ -16,9 +16,10 @@ added, e.g. a whole-cluster section, and run with ``--only``):
 The producer runs in a child process (this script with ``--child``); it prints ``READY addr``
 when it listens (readiness is that line, never a sleep). Latencies are measured twice, with
 both processes pinned to one CPU and to two CPUs (wake-ups across cores cost far more on a
-VM), and compared with the floor of the same placement; throughput runs unpinned, TCP trials
-paired with a raw trial each (load drift hits both). Figures are medians of one run; on a
-shared 2-core machine expect noise (the load average is recorded). Usage::
+VM), and compared with the floor of the same placement; throughput runs unpinned, each TCP
+trial paired with a raw trial just before or after it (alternately; ``--tcp-pairs``), so load
+drift hits both sides of a ratio. Figures are medians of one run; on a shared 2-core machine
+expect noise (the load average is recorded). Usage::
 
     python scripts/bench_transport.py [--json runs/bench/transport.json] [--quick]
 """
@@ -128,6 +129,13 @@ class _Streamer(asyncio.Protocol):
             self.done.set_result(None)
 
 
+def _stamp_views(arrays: list[Any]) -> list[Any]:
+    """The first 8 bytes of each pool slot as one int64 (producer writes the frame number
+    there, the consumer checks it): made once, so stamping costs ~0.1 us, not the ~1-3 us of
+    reshaping and viewing every frame, which neither the raw baseline nor a transport pays."""
+    return [a.reshape(-1)[:8].view(np.int64) for a in arrays]
+
+
 class _ProducerHandler(LinkHandler):
     def __init__(self) -> None:
         self.commands: asyncio.Queue[tuple[Link, str, dict[str, Any]]] = asyncio.Queue()
@@ -147,19 +155,20 @@ async def _child_channel(via: str, size: int, where: str, buffers: int) -> None:
         host, port = await ep.listen_tcp("127.0.0.1", 0)
         addr = f"{host}:{port}"
     print("READY", addr, flush=True)
+    stamps = _stamp_views(out.pool.arrays)
     frame_no = 0
     while True:
         link, kind, data = await handler.commands.get()
         if kind == "next":  # latency: one frame per request, the previous one released
             slot = out.try_acquire()
             assert slot is not None, "latency mode: a slot must be free"
-            slot.array.reshape(-1)[:8].view(np.int64)[0] = frame_no
+            stamps[slot.index][0] = frame_no
             out.publish(slot, FrameMeta(frame_no, time.monotonic()))
             frame_no += 1
         elif kind == "stream":  # throughput: as fast as credits allow
             for t in range(int(data["count"])):
                 slot = out.try_acquire() or await out.acquire()
-                slot.array.reshape(-1)[:8].view(np.int64)[0] = t
+                stamps[slot.index][0] = t  # the frame's first 8 bytes: its number
                 out.publish(slot, FrameMeta(t, time.monotonic()))
         elif kind == "bye":
             break
@@ -278,6 +287,7 @@ async def _consume(link: Link, mode: str, count: int) -> dict[str, Any]:
             frame.release()
         return {"hop_latency_us": {"p50": _pct(lat, 50), "p99": _pct(lat, 99)},
                 "hop_latency_at_decode_us": {"p50": _pct(lat_decode, 50)}}
+    stamps = _stamp_views(inp.pool.arrays)  # the memory frame.array views, per slot
     link.send_control("stream", {"count": count})
     t_first = 0.0
     lost = 0
@@ -285,7 +295,7 @@ async def _consume(link: Link, mode: str, count: int) -> dict[str, Any]:
         frame = await inp.receive()
         if t == 0:
             t_first = time.monotonic()
-        stamp = int(frame.array.reshape(-1)[:8].view(np.int64)[0])
+        stamp = int(stamps[frame.index][0])
         if frame.frame != t or stamp != t:
             lost += 1
         frame.release()
@@ -295,60 +305,87 @@ async def _consume(link: Link, mode: str, count: int) -> dict[str, Any]:
             "peak_queue": inp.statistics()["peak"]}
 
 
+async def _channel_round(args: argparse.Namespace, child: _Child, via: str, size: int,
+                         lat_frames: int, throughput: bool) -> dict[str, Any]:
+    """One producer process: hop latency per placement, then (``throughput``) the
+    sustained-throughput trials (TCP ones paired with raw trials)."""
+    ep = Endpoint(cluster="bench", pc=2, secret=SECRET)
+    want = {"output": "out", "input": "in", "shape": SIZES[size], "dtype": "uint8"}
+    if via == "unix":
+        link = await ep.connect_unix(child.address, **want)
+    else:
+        host, port = child.address.rsplit(":", 1)
+        link = await ep.connect_tcp(host, int(port), **want)
+    pid = child.proc.pid
+    res: dict[str, Any] = {"hop_latency_us": {}, "hop_latency_at_decode_us": {},
+                           "mode": link.mode}
+    for placement in PLACEMENTS:
+        _place(pid, placement)
+        lat = await _consume(link, "latency", lat_frames)
+        res["hop_latency_us"][placement] = lat["hop_latency_us"]
+        res["hop_latency_at_decode_us"][placement] = lat["hop_latency_at_decode_us"]
+    _place(pid, None)  # throughput: the scheduler decides
+    if throughput:
+        # Frames per throughput trial: about 0.3-1 s each at the expected rates.
+        n = {("unix", False): 20000, ("unix", True): 10000,
+             ("tcp", False): 6000, ("tcp", True): 1000}[via, size > 200_000]
+        if args.quick:
+            n //= 10
+        trials, ratios, raws = [], [], []
+        # TCP: each channel trial is paired with a raw trial of the same frames, alternately
+        # before and after it, so load drift on this shared machine hits both sides of each
+        # ratio alike; more pairs than other cases, as both rates swing with where the
+        # scheduler puts the two processes.
+        for i in range(args.repeat if via == "unix" else args.tcp_pairs):
+            if via == "tcp" and i % 2:
+                raws.append(await _raw_stream_trial(size, n))
+            trials.append(await _consume(link, "stream", n))
+            if via == "tcp":
+                if not i % 2:
+                    raws.append(await _raw_stream_trial(size, n))
+                ratios.append(trials[-1]["frames_per_s"] / raws[-1])
+        if ratios:
+            res["paired_ratio_vs_raw_tcp"] = statistics.median(ratios)
+            res["paired_ratios"] = ratios
+            res["paired_raw_frames_per_s"] = raws
+        best = sorted(trials, key=lambda r: r["frames_per_s"])[len(trials) // 2]
+        res.update(best)  # the median trial
+        res["trials_frames_per_s"] = [r["frames_per_s"] for r in trials]
+        res["lost_or_out_of_order"] = sum(r["lost_or_out_of_order"] for r in trials)
+    link.send_control("bye")
+    await asyncio.sleep(0.05)  # let "bye" leave before we hang up
+    await ep.aclose()
+    return res
+
+
 def bench_channel(args: argparse.Namespace, tmp: str) -> dict[str, Any]:
+    # Latency is measured in ``--lat-rounds`` rounds, each with a fresh producer process per
+    # frame size, the sizes alternating in order: one producer process can be a few us
+    # slower than another for its whole life (placement, memory), which a single process
+    # per size turns into a false size dependence. Throughput runs in the last round.
     results: dict[str, Any] = {}
+    rounds = max(1, args.lat_rounds)
+    lat_frames = max(100, (500 if args.quick else 3000) // rounds)
     for via in args.via:
-        for size, shape in SIZES.items():
-            child = _Child("channel", via, str(size), os.path.join(tmp, f"ch{size}.sock"),
-                           str(args.buffers))
-
-            async def run(addr: str = child.address, via: str = via,
-                          shape: tuple[int, ...] = shape, size: int = size,
-                          pid: int = child.proc.pid) -> dict[str, Any]:
-                ep = Endpoint(cluster="bench", pc=2, secret=SECRET)
-                want = {"output": "out", "input": "in", "shape": shape, "dtype": "uint8"}
-                if via == "unix":
-                    link = await ep.connect_unix(addr, **want)
-                else:
-                    host, port = addr.rsplit(":", 1)
-                    link = await ep.connect_tcp(host, int(port), **want)
-                res: dict[str, Any] = {"hop_latency_us": {}, "hop_latency_at_decode_us": {}}
-                for placement in PLACEMENTS:
-                    _place(pid, placement)
-                    lat = await _consume(link, "latency", 500 if args.quick else 3000)
-                    res["hop_latency_us"][placement] = lat["hop_latency_us"]
-                    res["hop_latency_at_decode_us"][placement] = lat["hop_latency_at_decode_us"]
-                _place(pid, None)  # throughput: the scheduler decides
-                # Frames per throughput trial: about 0.3-1 s each at the expected rates.
-                n = {("unix", False): 20000, ("unix", True): 10000,
-                     ("tcp", False): 5000, ("tcp", True): 750}[via, size > 200_000]
-                if args.quick:
-                    n //= 10
-                trials, ratios = [], []
-                for _ in range(args.repeat):
-                    trials.append(await _consume(link, "stream", n))
-                    if via == "tcp":
-                        # Paired with a raw trial right after it, so load drift on this
-                        # shared machine hits both sides of each ratio alike.
-                        raw = await _raw_stream_trial(size, n)
-                        ratios.append(trials[-1]["frames_per_s"] / raw)
-                if ratios:
-                    res["paired_ratio_vs_raw_tcp"] = statistics.median(ratios)
-                    res["paired_ratios"] = ratios
-                best = sorted(trials, key=lambda r: r["frames_per_s"])[len(trials) // 2]
-                res.update(best)  # the median trial
-                res["trials_frames_per_s"] = [r["frames_per_s"] for r in trials]
-                res["lost_or_out_of_order"] = sum(r["lost_or_out_of_order"] for r in trials)
-                res["mode"] = link.mode
-                link.send_control("bye")
-                await asyncio.sleep(0.05)  # let "bye" leave before we hang up
-                await ep.aclose()
-                return res
-
-            try:
-                results[f"{via}/{size}"] = _run(run())
-            finally:
-                child.finish()
+        per_round: dict[int, list[dict[str, Any]]] = {size: [] for size in SIZES}
+        for r in range(rounds):
+            for size in (list(SIZES) if r % 2 == 0 else list(reversed(SIZES))):
+                child = _Child("channel", via, str(size), os.path.join(tmp, f"ch{size}.sock"),
+                               str(args.buffers))
+                try:
+                    per_round[size].append(_run(_channel_round(
+                        args, child, via, size, lat_frames, throughput=r == rounds - 1)))
+                finally:
+                    child.finish()
+        for size, rs in per_round.items():
+            res = dict(rs[-1])
+            for key in ("hop_latency_us", "hop_latency_at_decode_us"):
+                res[key] = {
+                    placement: {q: statistics.median(x[key][placement][q] for x in rs)
+                                for q in rs[0][key][placement]}
+                    | {"rounds_p50": [x[key][placement]["p50"] for x in rs]}
+                    for placement in PLACEMENTS}
+            results[f"{via}/{size}"] = res
     return results
 
 
@@ -489,6 +526,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="send buffers of the benchmarked output (credits in flight)")
     ap.add_argument("--repeat", type=int, default=5,
                     help="throughput trials per case; the median is reported (noisy machine)")
+    ap.add_argument("--lat-rounds", type=int, default=3,
+                    help="hop latency: fresh producer processes per size, sizes alternating; "
+                         "the median over rounds is reported")
+    ap.add_argument("--tcp-pairs", type=int, default=9,
+                    help="paired channel/raw TCP throughput trials per frame size; the "
+                         "median ratio is reported")
     args = ap.parse_args(argv)
     tmp = tempfile.mkdtemp(prefix="rpvb", dir="/tmp")
     results: dict[str, Any] = {"buffers": args.buffers, "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),

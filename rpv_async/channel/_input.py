@@ -42,6 +42,9 @@ class InputChannel:
         self.mode = mode
         self._send_credit = send_credit
         self._ro = [pool.readonly(i) for i in range(pool.count)]
+        self._views = pool.views
+        self._nbytes = spec.nbytes
+        self._release_cb = self._release  # bound once: every frame carries it
         self._queue: deque[ReceivedFrame] = deque()
         self._held = [False] * pool.count
         self._waiter: asyncio.Future[None] | None = None
@@ -145,28 +148,36 @@ class InputChannel:
 
     def _payload_target(self, header: FrameHeader) -> memoryview:
         # Checked before the payload lands, so a bad producer cannot overwrite a held frame.
-        self._check_free(header)
-        return self.pool.views[header.index]
+        if self._held[header.index]:
+            self._check_free(header)  # raises
+        return self._views[header.index]
 
     def _on_frame(self, h: FrameHeader) -> None:
-        # Again here: shm frames have no payload, so _payload_target never saw them.
-        self._check_free(h)
+        # Once per frame; the held check again here: shm frames have no payload, so
+        # _payload_target never saw them.
+        index = h.index
+        held = self._held
+        if held[index]:
+            self._check_free(h)  # raises, with the message
         now = time.monotonic()
-        self._held[h.index] = True
-        meta = FrameMeta(h.frame, h.capture_ts, h.hops, h.flags & ~FLAG_SHM)
-        frame = ReceivedFrame(meta, self._ro[h.index], h.index, h.sent_ts, now, self.edge,
-                              self._release)
+        held[index] = True
+        flags = h.flags
+        meta = FrameMeta(h.frame, h.capture_ts, h.hops, flags & ~FLAG_SHM if flags else 0)
+        frame = ReceivedFrame(meta, self._ro[index], index, h.sent_ts, now, self.edge,
+                              self._release_cb)
         self.frames += 1
-        self.bytes += self.spec.nbytes
+        self.bytes += self._nbytes
         self.last_latency = now - h.sent_ts
         if self._callback is not None:
             self._deliver(self._callback, frame)
             return
-        self._queue.append(frame)
-        if len(self._queue) > self.peak:
-            self.peak = len(self._queue)
-        if self._waiter is not None and not self._waiter.done():
-            self._waiter.set_result(None)
+        queue = self._queue
+        queue.append(frame)
+        if len(queue) > self.peak:
+            self.peak = len(queue)
+        waiter = self._waiter
+        if waiter is not None and not waiter.done():
+            waiter.set_result(None)
 
     def _release(self, frame: ReceivedFrame) -> None:
         self._held[frame.index] = False

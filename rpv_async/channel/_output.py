@@ -67,6 +67,8 @@ class OutputChannel:
         self.pool = BufferPool(shape, dtype, buffers, name=f"rpv-{pc}-{name}")
         self.spec = self.pool.spec
         self.buffers = buffers
+        self._views = self.pool.views
+        self._arrays = self.pool.arrays
         self._free: deque[int] = deque(range(buffers))
         self._refs = [0] * buffers
         self._writing = [False] * buffers
@@ -92,7 +94,7 @@ class OutputChannel:
             return None
         index = self._free.popleft()
         self._writing[index] = True
-        return WriteSlot(self, index, self.pool.arrays[index])
+        return WriteSlot(self, index, self._arrays[index])
 
     async def acquire(self) -> WriteSlot:
         """Wait for a free slot (credits returning). Cancellation-safe: a cancelled wait
@@ -121,9 +123,14 @@ class OutputChannel:
         round-robin distribution). Never blocks. Returns how many consumers it went to; the
         slot is free again once each has released it (at once when 0).
         """
+        # Once per frame on the producer's loop: attribute lookups hoisted, each header
+        # encoded at most once per mode however many consumers there are.
         index = self._take(slot)
-        targets = list(self.subscribers) if to is None else [
-            link for link in to if link in self.subscribers]
+        subscribers = self.subscribers
+        # A copy: a failing send can close its link, which detaches it from ``subscribers``.
+        targets = list(subscribers) if to is None else [
+            link for link in to if link in subscribers]
+        spec = self.spec
         now = time.monotonic()
         shm_header: bytes | None = None
         copy_header: bytes | None = None
@@ -134,20 +141,20 @@ class OutputChannel:
                     if shm_header is None:
                         shm_header = encode_frame_header(
                             meta.frame, meta.capture_ts, meta.hops, meta.flags | FLAG_SHM,
-                            self.spec.shape, self.spec.dtype, index, now, 0)
+                            spec.shape, spec.dtype, index, now, 0)
                     link._send_frame(shm_header, None)
                 else:
                     if copy_header is None:
                         copy_header = encode_frame_header(
                             meta.frame, meta.capture_ts, meta.hops, meta.flags,
-                            self.spec.shape, self.spec.dtype, index, now, self.spec.nbytes)
-                    link._send_frame(copy_header, self.pool.views[index])
+                            spec.shape, spec.dtype, index, now, spec.nbytes)
+                    link._send_frame(copy_header, self._views[index])
             except TransportError:
                 continue  # the link is closing; its on_closed path tidies up
-            self.subscribers[link].add(index)
+            subscribers[link].add(index)
             sent += 1
         self.frames += 1
-        self.bytes += self.spec.nbytes
+        self.bytes += spec.nbytes
         self.deliveries += sent
         self._refs[index] = sent
         if sent == 0:
@@ -223,7 +230,13 @@ class OutputChannel:
         if held is None or index not in held:
             return False
         held.discard(index)
-        self._unref(index)
+        # _unref inlined: this runs once per frame and consumer.
+        refs = self._refs
+        refs[index] -= 1
+        if refs[index] == 0:
+            self._free.append(index)
+            if self._waiters:
+                self._wake_one()
         return True
 
     # -- internals ----------------------------------------------------------------------

@@ -58,6 +58,14 @@ class Receiver(Protocol):
         """The connection ended: ``None`` for a clean end of stream / local close."""
         ...
 
+    # Optional (looked up with getattr, so not part of the structural type):
+    #
+    # def pending_bytes(self) -> int:
+    #     """Bytes the receiver is certain to need before it can complete anything (the
+    #     rest of a payload whose length it already knows); 0 when it does not know. A
+    #     transport may then wait until that many are readable instead of calling
+    #     ``buffer_updated`` for every segment (TCP uses ``SO_RCVLOWAT``)."""
+
 
 class _PullReceiver:
     """Buffers received bytes for ``Transport.receive`` / ``receive_into``."""
@@ -126,7 +134,10 @@ class Transport(abc.ABC):
         """Send ``chunks`` in order (and ``fds`` with the first byte); never blocks.
 
         Raises :class:`TransportError` if the transport is closed or cannot pass fds.
-        The chunks may be reused by the caller as soon as ``send`` returns.
+        ``bytes`` chunks may be reused at once. A ``memoryview`` of a buffer the caller
+        will overwrite must stay unchanged until the peer has the bytes: TCP hands it to
+        the kernel without a copy, possibly later (the Unix transport copies what it
+        queues). The channels send only immutable headers and credit-protected payloads.
         """
 
     @abc.abstractmethod

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import enum
 import struct
+import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -111,6 +112,10 @@ class Kind(enum.IntEnum):
 
 
 _KINDS = {k.value: k for k in Kind}
+_FRAME = int(Kind.FRAME)
+_CREDIT = int(Kind.CREDIT)
+_unpack_pre = _PRE.unpack_from
+_unpackb = msgpack.unpackb
 
 
 @dataclass(frozen=True)
@@ -222,7 +227,20 @@ Event = Hello | Challenge | Proof | Welcome | FrameHeader | Credit | Fss | Async
 
 # --------------------------------------------------------------------------- encoding
 
-_packb = msgpack.packb
+class _Packers(threading.local):
+    """One reusable msgpack Packer per thread (``msgpack.packb`` builds a new Packer on
+    every call, which costs more than packing a frame header; a Packer is not
+    thread-safe, and async values may be encoded on a worker thread)."""
+
+    def __init__(self) -> None:
+        self.pack = msgpack.Packer(autoreset=True).pack
+
+
+_packers = _Packers()
+
+
+def _packb(obj: Any) -> bytes:
+    return _packers.pack(obj)  # type: ignore[no-any-return]
 
 
 def _message(kind: Kind, header: Any, payload_len: int = 0) -> bytes:
@@ -405,6 +423,14 @@ class Decoder:
         """True between messages (nothing partial buffered)."""
         return self._dst is None and self._end == self._start
 
+    def pending_bytes(self) -> int:
+        """Bytes of the FRAME payload now being received that have not arrived yet (0
+        between payloads). Nothing can complete before they do, so a transport may wait
+        until that many are readable instead of waking for every segment (TCP:
+        ``SO_RCVLOWAT``); the stream cannot stall on it, the sender has announced them."""
+        dst = self._dst
+        return 0 if dst is None else len(dst) - self._got
+
     # -- internals ----------------------------------------------------------------------
 
     def _compact(self) -> None:
@@ -419,62 +445,94 @@ class Decoder:
         self._end = n
 
     def _parse(self) -> list[Event]:
+        # The hot path (every message passes here): locals instead of attributes, the
+        # preamble checked in one comparison, FRAME and CREDIT decoded inline; anything
+        # unusual goes to _reject / _event, which say exactly what was wrong.
         events: list[Event] = []
         buf = self._buf
-        while True:
-            start = self._start
-            avail = self._end - start
-            if avail < PREAMBLE:
-                break
-            magic, version, kind_no, hlen, plen = _PRE.unpack_from(buf, start)
-            if magic != MAGIC:
-                raise _bad(f"bad magic {bytes(buf[start:start + 2])!r} (expected {MAGIC!r}): "
-                           "garbage or not an rpv peer", self.edge)
-            if version != VERSION:
-                raise _bad(f"unsupported protocol version {version} (this side speaks "
-                           f"{VERSION})", self.edge)
-            kind = _KINDS.get(kind_no)
-            if kind is None:
-                raise _bad(f"unknown message kind {kind_no}", self.edge)
-            if kind not in self.allowed:
-                raise _bad(f"unexpected {kind.name} message at this point of the connection",
-                           self.edge)
-            if hlen > self.max_header:
-                raise _bad(f"oversized {kind.name} header: {hlen} bytes (limit "
-                           f"{self.max_header})", self.edge)
+        view = self._view
+        start = self._start
+        end = self._end
+        allowed = self.allowed
+        while end - start >= PREAMBLE:
+            magic, version, kind_no, hlen, plen = _unpack_pre(buf, start)
+            if (magic != MAGIC or version != VERSION or kind_no not in allowed
+                    or hlen > self.max_header):
+                self._start = start
+                raise self._reject(buf, start)
             if plen:
-                self._check_payload_len(kind, plen)
-            if avail < PREAMBLE + hlen:
+                self._check_payload_len(_KINDS[kind_no], plen)
+            hstart = start + PREAMBLE
+            hend = hstart + hlen
+            if hend > end:
                 self._need = PREAMBLE + hlen
                 if PREAMBLE + hlen > len(buf):
+                    self._start = start
                     self._grow(PREAMBLE + hlen)
-                    buf = self._buf
+                    return events
                 break
             self._need = 0
-            hstart = start + PREAMBLE
             try:
                 # FRAME headers decode to tuples (cheaper; shape compares as a tuple).
-                header = msgpack.unpackb(self._view[hstart : hstart + hlen],
-                                         use_list=kind is not Kind.FRAME)
+                header = _unpackb(view[hstart:hend], use_list=kind_no != _FRAME)
             except Exception as exc:  # msgpack raises several unrelated types
-                raise _bad(f"undecodable {kind.name} header ({type(exc).__name__}: {exc})",
+                name = _KINDS[kind_no].name
+                raise _bad(f"undecodable {name} header ({type(exc).__name__}: {exc})",
                            self.edge) from exc
-            self._start = hstart + hlen
-            event = self._event(kind, header, plen)
-            if isinstance(event, FrameHeader) and plen:
-                dst = self._target(event)
-                take = min(plen, self._end - self._start)
-                if take:
-                    dst[:take] = self._view[self._start : self._start + take]
-                    self._start += take
-                if take < plen:
-                    self._dst, self._got, self._pending = dst, take, event
-                    break
-                event.payload = dst
+            start = hend
+            event: Event
+            if kind_no == _FRAME:
+                try:
+                    event = self._frame(header, plen)
+                except (TypeError, ValueError) as exc:
+                    raise _bad(f"malformed FRAME header {header!r:.80}: {exc}",
+                               self.edge) from exc
+                if plen:
+                    dst = self._target(event)
+                    take = end - start
+                    if take > plen:
+                        take = plen
+                    if take:
+                        # Only bytes that came in the same read as the header (at most
+                        # the small read window) are copied; the rest lands in dst.
+                        dst[:take] = view[start : start + take]
+                        start += take
+                    if take < plen:
+                        self._dst, self._got, self._pending = dst, take, event
+                        break
+                    event.payload = dst
+            elif kind_no == _CREDIT and type(header) is list and len(header) == 1:
+                index = header[0]
+                if type(index) is not int or not 0 <= index < max(self.buffers, 1):
+                    raise _bad(f"CREDIT for buffer {index!r} (the edge has {self.buffers})",
+                               self.edge)
+                event = Credit(index)
+            else:
+                event = self._event(_KINDS[kind_no], header, plen)
             events.append(event)
-        if self._start == self._end:
-            self._start = self._end = 0
+        if start == end:
+            start = end = 0
+        self._start = start
+        self._end = end
         return events
+
+    def _reject(self, buf: bytearray, start: int) -> ProtocolError:
+        """The specific error for a preamble that failed the fast check in ``_parse``."""
+        magic, version, kind_no, hlen, _ = _unpack_pre(buf, start)
+        if magic != MAGIC:
+            return _bad(f"bad magic {bytes(buf[start:start + 2])!r} (expected {MAGIC!r}): "
+                        "garbage or not an rpv peer", self.edge)
+        if version != VERSION:
+            return _bad(f"unsupported protocol version {version} (this side speaks "
+                        f"{VERSION})", self.edge)
+        kind = _KINDS.get(kind_no)
+        if kind is None:
+            return _bad(f"unknown message kind {kind_no}", self.edge)
+        if kind not in self.allowed:
+            return _bad(f"unexpected {kind.name} message at this point of the connection",
+                        self.edge)
+        return _bad(f"oversized {kind.name} header: {hlen} bytes (limit {self.max_header})",
+                    self.edge)
 
     def _grow(self, size: int) -> None:
         n = self._end - self._start

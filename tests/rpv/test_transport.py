@@ -20,10 +20,19 @@ from rpv_async import TransportError
 from rpv_async.testing.memory import memory_pair
 from rpv_async.transport import (
     Transport,
+    _tcp,
     connect_tcp,
     connect_unix,
     listen_tcp,
     listen_unix,
+)
+from rpv_async.wire import (
+    Control,
+    Decoder,
+    FrameHeader,
+    FrameSpec,
+    encode_control,
+    encode_frame_header,
 )
 
 pytestmark = pytest.mark.timeout(20)
@@ -240,3 +249,164 @@ async def test_close_flushes_what_is_queued_and_abort_does_not(pair) -> None:
     b.abort()
     await asyncio.wait_for(b.wait_closed(), 5)
     assert b.closed
+
+
+# -- TCP reception policy: SO_RCVLOWAT and one payload per loop iteration -------------------
+
+
+class _FakeSock:
+    def __init__(self) -> None:
+        self.lowat: list[int] = []
+
+    def setsockopt(self, level: int, opt: int, value: int) -> None:
+        if (level, opt) == (socket.SOL_SOCKET, socket.SO_RCVLOWAT):
+            self.lowat.append(value)
+
+
+class _FakeLoopTransport:
+    """What the TCP transport needs of an asyncio transport: no socket, every call seen."""
+
+    def __init__(self) -> None:
+        self.sock = _FakeSock()
+        self.calls: list[str] = []
+
+    def get_extra_info(self, name: str, default: object = None) -> object:
+        return self.sock if name == "socket" else default
+
+    def pause_reading(self) -> None:
+        self.calls.append("pause")
+
+    def resume_reading(self) -> None:
+        self.calls.append("resume")
+
+    def set_write_buffer_limits(self, high: int | None = None) -> None:
+        pass
+
+    def is_closing(self) -> bool:
+        return False
+
+    def abort(self) -> None:
+        self.calls.append("abort")
+
+
+class _DecoderReceiver:
+    """Like the channel Link: a wire Decoder behind the Receiver interface."""
+
+    def __init__(self, decoder: Decoder) -> None:
+        self.decoder = decoder
+        self.events: list[object] = []
+
+    def get_buffer(self) -> memoryview:
+        return self.decoder.get_buffer()
+
+    def buffer_updated(self, nbytes: int) -> None:
+        self.events.extend(self.decoder.buffer_updated(nbytes))
+
+    def fds_received(self, fds: list[int]) -> None:
+        pass
+
+    def connection_lost(self, exc: BaseException | None) -> None:
+        pass
+
+
+def _tcp_with_decoder(nbytes: int) -> tuple[_tcp._Protocol, _FakeLoopTransport, _DecoderReceiver]:
+    loop_t = _FakeLoopTransport()
+    proto = _tcp._Protocol()
+    proto.connection_made(loop_t)  # type: ignore[arg-type]
+    d = Decoder(edge="t")
+    d.expect = FrameSpec.of((nbytes,), "uint8")
+    d.buffers = 2
+    rec = _DecoderReceiver(d)
+    assert proto.owner is not None
+    proto.owner.start(rec)
+    loop_t.calls.clear()  # connection_made paused, start resumed
+    return proto, loop_t, rec
+
+
+def _read(proto: _tcp._Protocol, src: memoryview, chunk: int) -> memoryview:
+    """One recv as the loop does it: into get_buffer(), at most ``chunk`` bytes."""
+    buf = proto.get_buffer(-1)
+    n = min(len(buf), len(src), chunk)
+    buf[:n] = src[:n]
+    proto.buffer_updated(n)
+    return src[n:]
+
+
+async def test_tcp_waits_for_the_rest_of_a_big_payload_then_yields_once_per_frame() -> None:
+    nbytes = _tcp.LOWAT_MIN * 2
+    proto, loop_t, rec = _tcp_with_decoder(nbytes)
+    payload = random.Random(2).randbytes(nbytes)
+    head = encode_frame_header(7, 1.0, [], 0, (nbytes,), "|u1", 1, 2.0, nbytes)
+    src = memoryview(head + payload + encode_control("after", {}))
+    src = _read(proto, src, 1 << 20)  # the header window: header + start of the payload
+    first = nbytes - (4096 - len(head))
+    assert loop_t.sock.lowat == [first]  # readable only once the rest is queued
+    src = _read(proto, src, 300_000)  # a short read: the wait shrinks with what is left
+    assert loop_t.sock.lowat == [first, first - 300_000]
+    assert loop_t.calls == []
+    src = _read(proto, src, 1 << 30)  # the rest: exactly to the frame boundary
+    (frame,) = rec.events
+    assert isinstance(frame, FrameHeader) and bytes(frame.payload or b"") == payload
+    assert loop_t.sock.lowat[-1] == 1  # a small message after it is not held back
+    assert loop_t.calls == ["pause"]  # the consumer runs before the next frame is read
+    await asyncio.sleep(0)
+    assert loop_t.calls == ["pause", "resume"]
+    src = _read(proto, src, 1 << 20)
+    assert not len(src) and isinstance(rec.events[-1], Control)
+    assert loop_t.calls == ["pause", "resume"] and loop_t.sock.lowat[-1] == 1
+
+
+async def test_tcp_small_payloads_are_read_without_waiting_or_yielding() -> None:
+    nbytes = 150_000  # below LOWAT_MIN: read as it comes (copies overlap the sender's)
+    proto, loop_t, rec = _tcp_with_decoder(nbytes)
+    head = encode_frame_header(1, 1.0, [], 0, (nbytes,), "|u1", 0, 2.0, nbytes)
+    src = memoryview(head + bytes(nbytes))
+    while len(src):
+        src = _read(proto, src, 65536)
+    assert len(rec.events) == 1 and loop_t.sock.lowat == []
+    assert loop_t.calls == ["pause"]  # still one payload per iteration: it took 3 reads
+
+
+async def test_tcp_protocol_error_from_the_receiver_aborts_only_that_connection() -> None:
+    proto, loop_t, rec = _tcp_with_decoder(16)
+    src = memoryview(b"XX" + bytes(40))
+    _read(proto, src, 1 << 20)
+    assert loop_t.calls == ["abort"]
+    assert proto.owner is not None and proto.owner.is_closing()
+
+
+async def test_tcp_big_frames_then_a_small_message_over_loopback() -> None:
+    # Real sockets: frames bigger than LOWAT_MIN, each followed by a CONTROL message that
+    # must arrive without waiting for more data (SO_RCVLOWAT is reset after each payload).
+    from rpv_async.channel import Endpoint, FrameMeta, LinkHandler
+
+    shape = (_tcp.LOWAT_MIN + 4096,)
+    got: asyncio.Queue[str] = asyncio.Queue()
+
+    class _H(LinkHandler):
+        def on_control(self, link: object, kind: str, data: dict[str, object]) -> None:
+            got.put_nowait(kind)
+
+    prod = Endpoint(cluster="c", pc=1, secret=b"s")
+    out = prod.add_output("out", shape, "uint8", buffers=2)
+    host, port = await prod.listen_tcp("127.0.0.1", 0)
+    cons = Endpoint(cluster="c", pc=2, secret=b"s", handler=_H())
+    link = await cons.connect_tcp(host, port, output="out", input="in", shape=shape,
+                                  dtype="uint8")
+    assert link.input is not None
+    rng = random.Random(4)
+    for t in range(3):
+        data = rng.randbytes(shape[0])
+        slot = await out.acquire()
+        slot.array[:] = memoryview(data)
+        out.publish(slot, FrameMeta(t))
+        (server_link,) = out.subscribers
+        server_link.send_control(f"after{t}")
+        frame = await asyncio.wait_for(link.input.receive(), 5)
+        assert frame.frame == t and frame.array.tobytes() == data
+        frame.release()
+        assert await asyncio.wait_for(got.get(), 5) == f"after{t}"
+        sock = link.transport.extra("socket")
+        assert sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVLOWAT) == 1
+    await cons.aclose()
+    await prod.aclose()

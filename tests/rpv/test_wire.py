@@ -226,3 +226,65 @@ def test_load_secret_from_file_then_env(tmp_path, monkeypatch) -> None:
     (tmp_path / "empty").write_bytes(b"\n")
     with pytest.raises(HandshakeError, match="empty"):
         load_secret(tmp_path / "empty")
+
+
+def test_a_greedy_reader_never_crosses_a_frame_boundary_and_pending_bytes_tracks_it() -> None:
+    # A transport that always fills the whole get_buffer view (a socket with megabytes
+    # queued): two frames and a credit back to back. During a payload the window is
+    # exactly the rest of that payload (pending_bytes), so the next frame's header never
+    # lands in the previous frame's buffer; between payloads only a small window is read.
+    rng = random.Random(11)
+    payloads = [rng.randbytes(SPEC.nbytes) for _ in range(2)]
+    targets = {0: bytearray(SPEC.nbytes), 2: bytearray(SPEC.nbytes)}
+    d = _decoder()
+    d.payload_target = lambda h: memoryview(targets[h.index])
+    stream = memoryview(_frame(5, payloads[0], index=0) + _frame(6, payloads[1], index=2)
+                        + encode_credit(1))
+    events: list[object] = []
+    pendings: list[int] = []
+    while len(stream):
+        assert d.pending_bytes() == (len(d.get_buffer()) if d.pending_bytes() else 0)
+        buf = d.get_buffer()
+        n = min(len(buf), len(stream))
+        buf[:n] = stream[:n]
+        stream = stream[n:]
+        events.extend(d.buffer_updated(n))
+        pendings.append(d.pending_bytes())
+    frames = [e for e in events if isinstance(e, FrameHeader)]
+    assert [f.frame for f in frames] == [5, 6] and events[-1] == Credit(1)
+    assert bytes(targets[0]) == payloads[0] and bytes(targets[2]) == payloads[1]
+    # Header reads took at most the 4 KiB window: the rest of each payload was pending.
+    big = [p for p in pendings if p]
+    assert len(big) == 2 and all(SPEC.nbytes - 4096 <= p < SPEC.nbytes for p in big)
+    assert d.pending_bytes() == 0 and d.idle
+
+
+def test_credit_fast_path_checks_the_index_and_the_shape_of_the_header() -> None:
+    d = _decoder(buffers=4)
+    assert d.feed(encode_credit(3) + encode_credit(0)) == [Credit(3), Credit(0)]
+    with pytest.raises(ProtocolError, match="CREDIT for buffer 4"):
+        _decoder(buffers=4).feed(encode_credit(4))
+    body = msgpack.packb([1, 2])
+    bad = struct.pack("<2sBBII", b"RV", 1, int(Kind.CREDIT), len(body), 0) + body
+    with pytest.raises(ProtocolError, match="malformed CREDIT"):
+        _decoder(buffers=4).feed(bad)
+
+
+def test_encoders_give_the_same_bytes_from_many_threads() -> None:
+    # One msgpack Packer per thread: concurrent encoding must not interleave buffers.
+    import threading
+
+    expected = [encode_async(f"v{i}", {"k": list(range(i % 50))}, float(i)) for i in range(300)]
+    results: list[list[bytes]] = [[] for _ in range(4)]
+
+    def work(slot: int) -> None:
+        for _ in range(5):
+            results[slot].extend(encode_async(f"v{i}", {"k": list(range(i % 50))}, float(i))
+                                 for i in range(300))
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert all(r == expected * 5 for r in results)

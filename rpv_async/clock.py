@@ -11,10 +11,14 @@ Two pieces:
   Each deadline is computed from the epoch, never from the previous tick, so frame 10,000 is
   due at ``epoch + 10000 / rate`` however late earlier ticks were.
 
-Why a helper thread: libuv (uvloop) timers have 1 ms granularity and ``loop.call_at`` fires
-~0.7 ms late at the median. :class:`MonotonicClock` hands each wait to one daemon thread that
-waits with a timed condition wait (tens of microseconds late) and then
-wakes the loop with ``call_soon_threadsafe``. The loop thread never spins, so receiving and
+Precise waits: libuv (uvloop) timers have 1 ms granularity and ``loop.call_at`` fires ~0.7 ms
+late at the median. On Linux :class:`MonotonicClock` arms one ``timerfd`` per event loop
+(``CLOCK_MONOTONIC``, absolute deadline, an hrtimer: microseconds late) that the loop watches
+like a socket, so the kernel wakes the loop thread itself at the deadline: one wake-up per
+wait. Elsewhere (or if ``timerfd_create`` fails) a daemon thread waits with a timed
+condition wait and wakes the loop with ``call_soon_threadsafe`` — two wake-ups, the second
+often on the other CPU, and a GIL hand-off (on the sync PC at 1000 fps that was ~0.05 ms of
+CPU per FSS more). The loop thread never spins except for ``spin_s``, so receiving and
 sending go on while a node waits for its next deadline. Measured lateness is in
 ``scripts/bench_cluster.py``.
 """
@@ -22,12 +26,18 @@ sending go on while a node waits for its next deadline. Measured lateness is in
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import ctypes
+import ctypes.util
 import heapq
 import itertools
+import os
+import sys
 import threading
 import time
+import weakref
 from collections.abc import AsyncIterator
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 __all__ = ["Clock", "MonotonicClock", "VsyncClock", "monotonic_clock"]
 
@@ -110,6 +120,116 @@ class _TimerThread:
 _TIMER = _TimerThread()
 
 
+class _Timespec(ctypes.Structure):
+    _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
+
+
+class _Itimerspec(ctypes.Structure):
+    _fields_ = [("it_interval", _Timespec), ("it_value", _Timespec)]
+
+
+_CLOCK_MONOTONIC = 1
+_TFD_TIMER_ABSTIME = 1
+_TFD_NONBLOCK = os.O_NONBLOCK
+_TFD_CLOEXEC = os.O_CLOEXEC
+
+
+def _load_libc() -> Any:
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc.timerfd_create.argtypes = [ctypes.c_int, ctypes.c_int]
+        libc.timerfd_settime.argtypes = [ctypes.c_int, ctypes.c_int,
+                                         ctypes.POINTER(_Itimerspec), ctypes.c_void_p]
+    except (OSError, AttributeError):
+        return None
+    return libc
+
+
+_LIBC = _load_libc()
+
+
+class _LoopTimer:
+    """One timerfd watched by one event loop: precise wake-ups on the loop thread itself.
+
+    Waits are kept in a heap; the timerfd is armed (absolute ``CLOCK_MONOTONIC``, the clock of
+    ``time.monotonic()``) for the earliest one. When it fires, every due future is completed
+    and the fd is re-armed for the next. Loop thread only.
+    """
+
+    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+        fd = _LIBC.timerfd_create(_CLOCK_MONOTONIC, _TFD_NONBLOCK | _TFD_CLOEXEC)
+        if fd < 0:
+            raise OSError(ctypes.get_errno(), "timerfd_create failed")
+        self.fd = fd
+        self.loop = loop
+        self._heap: list[tuple[float, int, asyncio.Future[None]]] = []
+        self._seq = itertools.count()
+        self._armed: float | None = None
+        self._spec = _Itimerspec()
+        loop.add_reader(fd, self._fire)
+
+    def schedule(self, deadline: float, fut: asyncio.Future[None]) -> None:
+        heapq.heappush(self._heap, (deadline, next(self._seq), fut))
+        if self._armed is None or deadline < self._armed:
+            self._arm(deadline)
+
+    def _arm(self, deadline: float) -> None:
+        sec = int(deadline)
+        value = self._spec.it_value
+        value.tv_sec, value.tv_nsec = sec, min(999_999_999, max(1, int((deadline - sec) * 1e9)))
+        if _LIBC.timerfd_settime(self.fd, _TFD_TIMER_ABSTIME, ctypes.byref(self._spec),
+                                 None) != 0:
+            raise OSError(ctypes.get_errno(), "timerfd_settime failed")
+        self._armed = deadline
+
+    def _fire(self) -> None:
+        try:
+            os.read(self.fd, 8)
+        except (BlockingIOError, InterruptedError):
+            pass
+        self._armed = None
+        now = time.monotonic()
+        heap = self._heap
+        while heap and heap[0][0] <= now:
+            fut = heapq.heappop(heap)[2]
+            if not fut.done():
+                fut.set_result(None)
+        while heap and heap[0][2].done():  # cancelled waits: drop, do not arm for them
+            heapq.heappop(heap)
+        if heap:
+            self._arm(heap[0][0])
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self.loop.remove_reader(self.fd)
+        with contextlib.suppress(OSError):
+            os.close(self.fd)
+
+
+_LOOP_TIMERS: weakref.WeakKeyDictionary[asyncio.AbstractEventLoop, _LoopTimer | None] = (
+    weakref.WeakKeyDictionary())
+
+
+def _loop_timer(loop: asyncio.AbstractEventLoop) -> _LoopTimer | None:
+    """This loop's timerfd (made on first use; None where timerfd is not available)."""
+    try:
+        return _LOOP_TIMERS[loop]
+    except KeyError:
+        pass
+    timer: _LoopTimer | None = None
+    if _LIBC is not None and os.environ.get("RPV_TIMERFD", "1") != "0":
+        try:
+            timer = _LoopTimer(loop)
+        except (OSError, NotImplementedError, RuntimeError):
+            timer = None
+    _LOOP_TIMERS[loop] = timer
+    if timer is not None:
+        weakref.finalize(loop, timer.close)
+    return timer
+
+
 class MonotonicClock:
     """The real clock: ``time.monotonic()`` and a precise wait (see the module docstring).
 
@@ -128,8 +248,13 @@ class MonotonicClock:
         if remaining <= 0:
             return
         if remaining > self.spin_s:
-            fut: asyncio.Future[None] = asyncio.get_running_loop().create_future()
-            _TIMER.schedule(deadline - self.spin_s, fut)
+            loop = asyncio.get_running_loop()
+            fut: asyncio.Future[None] = loop.create_future()
+            timer = _loop_timer(loop)
+            if timer is not None:
+                timer.schedule(deadline - self.spin_s, fut)
+            else:
+                _TIMER.schedule(deadline - self.spin_s, fut)
             await fut
         while time.monotonic() < deadline:
             await asyncio.sleep(0)

@@ -223,6 +223,10 @@ class Link:
     def get_buffer(self) -> memoryview:
         return self.decoder.get_buffer()
 
+    def pending_bytes(self) -> int:
+        """Bytes still due for the message being received (0 between messages)."""
+        return self.decoder.pending_bytes()
+
     def buffer_updated(self, nbytes: int) -> None:
         try:
             for event in self.decoder.buffer_updated(nbytes):

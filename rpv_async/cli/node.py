@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import cProfile
 import json
 import logging
 import os
@@ -75,6 +76,16 @@ async def _run(node: Node) -> NodeResult:
     return await node.run()
 
 
+def _profiler() -> cProfile.Profile | None:
+    """``$RPV_PROFILE_DIR``: profile the event-loop thread (cProfile) into
+    ``DIR/pc<N>.prof`` — to find the runtime's per-frame overhead; it slows the node."""
+    if not os.environ.get("RPV_PROFILE_DIR"):
+        return None
+    profiler = cProfile.Profile()
+    profiler.enable()
+    return profiler
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.realtime:
@@ -112,6 +123,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         node = Node(conn, args.pc, secret=secret, run_dir=resolve_run_dir(conn, args.run_dir),
                     mode=None if args.mode is None else args.mode,  # type: ignore[arg-type]
+                    warm_cpus=os.environ.get("RPV_WARM_CPUS", "0") == "1",
                     on_verdict=on_verdict, on_progress=on_progress)
     except (ConfigError, LookupError) as exc:
         print(f"rpv-node: {exc}", file=sys.stderr)
@@ -121,6 +133,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     # (on this shared machine neither setting measured better: see scripts/bench_cluster.py).
     sys.setswitchinterval(float(os.environ.get("RPV_SWITCH_S", "0.005")))
     started = time.monotonic()
+    profiler = _profiler()
     try:
         result = run_loop(_run(node))
     except NodeFailed as exc:
@@ -132,6 +145,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if trace is not None:
             trace.close()
+        if profiler is not None:
+            profiler.disable()
+            profiler.dump_stats(os.path.join(os.environ["RPV_PROFILE_DIR"], f"pc{args.pc}.prof"))
     if args.status:
         _emit(sys.stdout, "RPV-RESULT", {"pc": result.pc, "ok": True,
                                          "summary": result.summary,

@@ -1,8 +1,6 @@
-"""The node's links on the shared-memory channels of :mod:`rpv_async.channel` (the default).
+"""The node's links: its data plane and control links, on :mod:`rpv_async.channel`.
 
-Same interface as :class:`rpv_async.node._links.Links` (which moves frames by copying over
-the socket and stays as a fallback, ``RPV_LINKS=socket``), built on one
-:class:`~rpv_async.channel.Endpoint` per node:
+One :class:`~rpv_async.channel.Endpoint` per node:
 
 * every sync output is an :class:`~rpv_async.channel.OutputChannel` whose memfd-backed
   slots ARE the arrays ``user`` writes; on one host a consumer reads the producer's slot in
@@ -31,6 +29,7 @@ from typing import Any
 from rpv_async import wire
 from rpv_async._exceptions import HandshakeError, TransportError
 from rpv_async.channel import Endpoint, InputChannel, Link, LinkHandler, OutputChannel
+from rpv_async.channel import ReceivedFrame as ChannelFrame
 from rpv_async.config import Connection, ConsumerPlan, DelaySpec, OutputRef, Plan
 from rpv_async.node._links import (
     CONNECT_TIMEOUT,
@@ -56,25 +55,31 @@ class _Port:
         self.pc = pc
         self.channel = channel
         self.consumers = consumers
+        self.broadcast = all(c.modulus <= 1 or c.residue is None for c in consumers)
+        self.pairs = frozenset((c.pc, c.input) for c in consumers)
         self.sent = 0
 
     def try_acquire(self) -> WriteSlot | None:
-        return self.channel.try_acquire()  # type: ignore[return-value]
+        return self.channel.try_acquire()
 
     async def acquire(self) -> WriteSlot:
-        return await self.channel.acquire()  # type: ignore[return-value]
+        return await self.channel.acquire()
 
     def give_back(self, slot: WriteSlot) -> None:
-        self.channel.discard(slot)  # type: ignore[arg-type]
+        self.channel.discard(slot)
 
     def publish(self, slot: WriteSlot, meta: FrameMeta) -> int:
+        """Send ``slot`` to the consumers due ``meta.frame`` with our hop appended (the
+        caller's ``meta`` is left as it is); returns how many consumers it went to."""
         hops = [*meta.hops, (self.pc, time.monotonic())]
-        wanted = {(c.pc, c.input) for c in self.consumers if c.gets(meta.frame)}
-        to = [lk for lk in self.channel.subscribers
-              if (lk.peer_pc, lk.input_name) in wanted]
         self.sent += 1
-        return self.channel.publish(slot, FrameMeta(meta.frame, meta.capture_ts, hops,  # type: ignore[arg-type]
-                                                    meta.flags), to=to)
+        out = FrameMeta(meta.frame, meta.capture_ts, hops, meta.flags)
+        # Only the planned consumers (a link from anyone else holding the secret gets
+        # nothing); with broadcast every one of them, without per-frame routing.
+        wanted = self.pairs if self.broadcast else {
+            (c.pc, c.input) for c in self.consumers if c.gets(meta.frame)}
+        to = [lk for lk in self.channel.subscribers if (lk.peer_pc, lk.input_name) in wanted]
+        return self.channel.publish(slot, out, to=to)
 
     def warm(self) -> None:
         """Touch every slot's pages (page faults now, not on frame 0)."""
@@ -94,8 +99,9 @@ class _Handler(LinkHandler):
             self.links.control[link.peer_pc] = link
 
     def on_fss(self, link: Link, t: int, due: float) -> None:
+        # Straight to the FSM (no message object, no type dispatch): this is the FSS hop.
         if link.peer_pc is not None:
-            self.links.on_message(link.peer_pc, wire.Fss(t, due))
+            self.links.on_fss(link.peer_pc, t, due)
 
     def on_control(self, link: Link, kind: str, data: dict[str, Any]) -> None:
         if link.peer_pc is not None:
@@ -131,12 +137,15 @@ class ChannelLinks:
 
     def __init__(self, conn: Connection, plan: Plan, pc: int, secret: bytes, run_dir: str | None,
                  *, on_message: MessageHandler, on_frame: Callable[[str, ReceivedFrame], None],
-                 on_lost: Callable[[int, str], None]) -> None:
+                 on_lost: Callable[[int, str], None],
+                 on_fss: Callable[[int, int, float], None] | None = None) -> None:
         self.conn = conn
         self.plan = plan
         self.pc = pc
         self.run_dir = run_dir
         self.on_message = on_message
+        self.on_fss: Callable[[int, int, float], None] = on_fss or (
+            lambda pc, t, due: on_message(pc, wire.Fss(t, due)))
         self.on_frame = on_frame
         self.on_lost = on_lost
         self.node = conn.node(pc)
@@ -269,23 +278,35 @@ class ChannelLinks:
                 self._drm_tg.create_task(self._receive(edge), name=f"DRM-{edge.name}")
 
     async def _receive(self, edge: _Edge) -> None:
+        """The DRM of one edge. Frames are filed from the channel's delivery callback,
+        synchronously while their descriptor is decoded (no queue and no task wake-up per
+        frame); this coroutine only lives as long as the link (``receive`` raises once it
+        is closed, and returns nothing before, the callback taking every frame)."""
         assert edge.link is not None and edge.link.input is not None
         channel: InputChannel = edge.link.input
-        loop = asyncio.get_running_loop()
-        async for frame in channel:
-            edge.received += 1
-            meta = FrameMeta(frame.meta.frame, frame.meta.capture_ts, list(frame.meta.hops),
-                             frame.meta.flags)
-            ours = ReceivedFrame(meta, frame.array, edge.source, time.monotonic(), frame.release)
-            if edge.delay is not None and meta.frame in edge.delay.frames:
-                # Fault injection: this edge delivers the chosen frames late.
-                def late(f: ReceivedFrame = ours, name: str = edge.input_name) -> None:
-                    f.arrival = time.monotonic()
-                    self.on_frame(name, f)
+        channel.set_callback(lambda frame: self._file(edge, frame))
+        try:
+            while True:
+                self._file(edge, await channel.receive())
+        except TransportError:
+            return  # the link closed
+        finally:
+            channel.set_callback(None)
 
-                loop.call_later(edge.delay.ms / 1000.0, late)
-                continue
-            self.on_frame(edge.input_name, ours)
+    def _file(self, edge: _Edge, frame: ChannelFrame) -> None:
+        edge.received += 1
+        ours = ReceivedFrame(frame.meta, frame.array, edge.source, frame.received_ts,
+                             frame.release)
+        delay = edge.delay
+        if delay is not None and frame.meta.frame in delay.frames:
+            # Fault injection: this edge delivers the chosen frames late.
+            def late(f: ReceivedFrame = ours, name: str = edge.input_name) -> None:
+                f.arrival = time.monotonic()
+                self.on_frame(name, f)
+
+            asyncio.get_running_loop().call_later(delay.ms / 1000.0, late)
+            return
+        self.on_frame(edge.input_name, ours)
 
     def send_fss(self, pc: int, t: int, due: float) -> None:
         link = self.control.get(pc)

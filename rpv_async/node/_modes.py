@@ -119,6 +119,18 @@ class _Processor:
             return 0
         return max(0, int((job.start - job.fss) / self.node.period))
 
+    def waits_for_arrivals(self) -> bool:
+        """Whether a frame arriving now may unblock the DPM (then ``node.arrived`` is set)."""
+        return True
+
+    @property
+    def ticks_on_fss(self) -> bool:
+        """Whether the FSM calls :meth:`tick` itself instead of queueing the FSS."""
+        return False
+
+    def tick(self, t: int, due: float, fss: float) -> None:
+        raise NotImplementedError
+
     # -- checks -------------------------------------------------------------------------
     def is_stale(self, name: str, frame: int) -> bool:
         """A frame arriving now that no future ``user`` call can use."""
@@ -277,17 +289,30 @@ class _Processor:
         job.skipped = outputs.skipped
 
     async def run_user(self, job: _Job) -> None:
-        """Run ``user`` for ``job`` in the worker thread (raises TaskError on failure)."""
+        """Run ``user`` for ``job`` in the worker thread, or on the loop for an inline task
+        (raises TaskError on failure)."""
         node = self.node
-        held = job.held  # registered in in_use by make_job
+        if node.inline:
+            self.run_inline(job)
+            return
         try:
             await node.loop.run_in_executor(
                 node.executor, lambda: node._call("user", self._user, job, frame=job.frame))
         finally:
-            for rf in held:
-                self.in_use.pop(id(rf), None)
-                if self.deferred.pop(id(rf), None) is not None:
-                    rf.release()
+            self._unhold(job)
+
+    def run_inline(self, job: _Job) -> None:
+        """Run ``user`` on the loop thread now (TaskDef.inline: no thread hand-off)."""
+        try:
+            self.node._call("user", self._user, job, frame=job.frame)
+        finally:
+            self._unhold(job)
+
+    def _unhold(self, job: _Job) -> None:
+        for rf in job.held:  # registered in in_use by make_job
+            self.in_use.pop(id(rf), None)
+            if self.deferred.pop(id(rf), None) is not None:
+                rf.release()
 
     def finish(self, job: _Job, *, overlap: bool) -> None:
         """Hand a finished job to the DSM (now, or at the next FSS with overlap)."""
@@ -298,6 +323,10 @@ class _Processor:
             return
         if overlap and self.node.last_fss <= job.frame + self.lag:
             self.overlap_pending.append(job)  # sent when the next FSS arrives
+        elif not self.dsm_s and self.send_queue.empty():
+            # Nothing queued before it (order kept) and no simulated DSM time: publish now
+            # rather than wake the DSM task (one loop iteration less per frame).
+            self._publish(job)
         else:  # no overlap, or the next FSS has come already (a late job): send now
             self.send_queue.put_nowait(job)
 
@@ -339,21 +368,38 @@ class _DataMissing(_Processor):
         self.tg: asyncio.TaskGroup | None = None
         self.catchup_s = self.CATCHUP * node.period
 
+    @property
+    def ticks_on_fss(self) -> bool:
+        """A source's inline tick runs in the FSS callback itself (see :meth:`tick`). A node
+        with inputs keeps the queue: its tick then runs after every socket of the poll
+        batch has been read, so a frame read in the same batch as the FSS counts."""
+        return self.node.inline and self.is_source
+
     async def loop(self, tg: asyncio.TaskGroup) -> None:
         node = self.node
         self.tg = tg
         tg.create_task(self._arrivals(), name=f"DPM-wait-{node.pc}")
         while True:
-            t, due, fss = await node.fss_queue.get()
-            f = t - self.lag
-            if not node.is_due(f):
-                continue
-            if self.pending is not None:  # superseded by a newer due frame
-                pf, _, pfss, why = self.pending
-                self.pending = None
-                self.prune(pf)
-                self.drop(pf, why, pfss)
-            self.consider(f, due, fss, burst=fss - due > self.catchup_s)
+            self.tick(*await node.fss_queue.get())
+
+    def tick(self, t: int, due: float, fss: float) -> None:
+        """FSS ``t`` (due at ``due``, arrived at ``fss``): judge frame ``t - lag``.
+
+        For an inline source the FSM calls this synchronously, right after forwarding the
+        FSS (no queue, no task wake-up): the frame is published before the next FSS is even
+        read, so a source that was descheduled and reads FSS t and t+1 at once still sends
+        frame t before forwarding FSS t+1 — its consumer never sees a run of FSS ahead of
+        the data (which made it drop the held frame of a catch-up burst).
+        """
+        f = t - self.lag
+        if not self.node.is_due(f):
+            return
+        if self.pending is not None:  # superseded by a newer due frame
+            pf, _, pfss, why = self.pending
+            self.pending = None
+            self.prune(pf)
+            self.drop(pf, why, pfss)
+        self.consider(f, due, fss, burst=fss - due > self.catchup_s)
 
     def consider(self, f: int, due: float, fss: float, *, burst: bool) -> None:
         """Run both sync checks for frame f and start it, drop it, or (burst) hold it."""
@@ -376,9 +422,20 @@ class _DataMissing(_Processor):
         job = self.try_job(f, fss, due, arrivals)
         if job is None:
             return
+        if self.node.inline:
+            # A cheap task runs to the end (sent, or held for overlap) right here: it never
+            # is "busy" at the next FSS, even when a descheduled node reads two at once.
+            self.run_inline(job)
+            self.prune(f)
+            self.finish(job, overlap=self.node.me.overlap)
+            return
         assert self.tg is not None
         self.busy = self.tg.create_task(self._process(job), name=f"user-{f}")
         self.prune(f)
+
+    def waits_for_arrivals(self) -> bool:
+        # The checks run at the FSS; only a frame held back by a catch-up burst waits.
+        return self.pending is not None
 
     def retry(self) -> None:
         """A held (burst) frame gets another look: the worker freed or a frame arrived."""

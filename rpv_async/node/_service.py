@@ -7,8 +7,9 @@ node's :class:`~rpv_async.NodeFailed` reason.
 * **FSM** (frame sync): receives FSS t (from the sync PC or its sync predecessors; duplicates
   from several predecessors are dropped), forwards it to its successors at once, then tells
   the DPM. On the sync PC the FSS comes from the :class:`~rpv_async.clock.VsyncClock`.
-* **DRM** (receive): frames land in receive buffers (:mod:`rpv_async.node._links`); complete
-  ones are filed by frame number for the DPM, stale ones are released at once (credit).
+* **DRM** (receive): frames arrive on the shared-memory channels
+  (:mod:`rpv_async.node._chlinks`) and are filed by frame number for the DPM as their
+  descriptor is decoded; stale ones are released at once (credit).
 * **DPM** (process): at FSS t it is due frame ``t - lag`` (lag from the plan); it runs the two
   sync checks and the node's error mode (:mod:`rpv_async.node._modes`) and runs ``user`` in a
   worker thread so receiving and sending go on meanwhile.
@@ -38,25 +39,30 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from rpv_async import wire
 from rpv_async._exceptions import NodeFailed, RpvError, TaskError
 from rpv_async.clock import Clock, MonotonicClock, VsyncClock, monotonic_clock
 from rpv_async.config import Connection, ErrorMode, Plan, build_plan
 from rpv_async.node._chlinks import ChannelLinks
-from rpv_async.node._links import Links, ReceivedFrame
+from rpv_async.node._links import ReceivedFrame
 from rpv_async.node._peer_loss import PeerLoss
-from rpv_async.node._task import AsyncInputs, AsyncValue, TaskDef, resolve_task
-from rpv_async.node._verdict import NodeCounters, Verdict, percentiles
+from rpv_async.node._task import (
+    AsyncInputs,
+    AsyncValue,
+    TaskDef,
+    decode_value,
+    encode_value,
+    resolve_task,
+)
+from rpv_async.node._verdict import CpuMeter, NodeCounters, Verdict, percentiles
+from rpv_async.node._warm import start_warmers, stop_warmers
 
 __all__ = ["Node", "NodeResult"]
 
 log = logging.getLogger(__name__)
 
-#: Environment variable choosing the data plane: ``channel`` (default) or ``socket``.
-LINKS_ENV = "RPV_LINKS"
-
+#: ``0`` runs every task's ``user`` in the worker thread, even one declared ``inline``.
+INLINE_ENV = "RPV_INLINE"
 
 @dataclass
 class NodeResult:
@@ -68,21 +74,6 @@ class NodeResult:
     reason: str | None = None
     summary: dict[str, Any] = field(default_factory=dict)
     cluster: dict[int, dict[str, Any]] = field(default_factory=dict)
-
-
-def encode_value(value: Any) -> Any:
-    """Async payloads: ndarrays travel as ``{"__nd__": [shape, dtype, bytes]}``."""
-    if isinstance(value, np.ndarray):
-        arr = np.ascontiguousarray(value)
-        return {"__nd__": [list(arr.shape), arr.dtype.str, arr.tobytes()]}
-    return value
-
-
-def decode_value(value: Any) -> Any:
-    if isinstance(value, dict) and "__nd__" in value:
-        shape, dtype, data = value["__nd__"]
-        return np.frombuffer(data, dtype=np.dtype(dtype)).reshape(shape)
-    return value
 
 
 class Node:
@@ -97,8 +88,8 @@ class Node:
         clock: time source for the sync PC's vertical-sync clock.
         on_verdict: called with every :class:`Verdict` (``--trace``).
         on_progress: called about twice a second with :meth:`snapshot`.
-        links: ``"channel"`` (shared-memory channels, the default) or ``"socket"`` (frames
-            copied over the socket); default from ``$RPV_LINKS``.
+        warm_cpus: keep this host's CPUs out of deep idle around each FSS
+            (:mod:`rpv_async.node._warm`; ``rpv-node`` turns it on).
     """
 
     START_MARGIN_S = 0.15
@@ -109,7 +100,7 @@ class Node:
     def __init__(self, conn: Connection, pc: int, *, secret: bytes, run_dir: str | None,
                  task: TaskDef | None = None, frames: int | None = None,
                  clock: Clock = monotonic_clock, plan: Plan | None = None,
-                 mode: ErrorMode | None = None, links: str | None = None,
+                 mode: ErrorMode | None = None, warm_cpus: bool = False,
                  on_verdict: Callable[[Verdict], None] | None = None,
                  on_progress: Callable[[dict[str, Any]], None] | None = None) -> None:
         self.conn = conn
@@ -130,13 +121,9 @@ class Node:
         self.on_verdict = on_verdict
         self.on_progress = on_progress
         self.counters = NodeCounters(pc)
-        kind = links or os.environ.get(LINKS_ENV, "channel")
-        if kind not in ("channel", "socket"):
-            raise ValueError(f"links must be 'channel' or 'socket', got {kind!r}")
-        factory = ChannelLinks if kind == "channel" else Links
-        self.links: ChannelLinks | Links = factory(
+        self.links = ChannelLinks(
             conn, self.plan, pc, secret, run_dir, on_message=self._on_message,
-            on_frame=self._on_frame, on_lost=self._on_lost)
+            on_frame=self._on_frame, on_lost=self._on_lost, on_fss=self._on_fss)
         # DRM state: input name -> frame number -> received frames (one per source).
         self.store: dict[str, dict[int, list[ReceivedFrame]]] = {n: {} for n in self.spec.inputs}
         self.skipped: dict[str, dict[int, str]] = {n: {} for n in self.spec.inputs}
@@ -146,7 +133,8 @@ class Node:
         # FSM -> DPM
         self.fss_queue: asyncio.Queue[tuple[int, float, float]] = asyncio.Queue()
         self.last_fss = -1
-        self.fss_arrivals: dict[int, float] = {}
+        self.fss_received = 0  # FSS ticks this node saw (emitted, on the sync PC)
+        self.last_fss_at: float | None = None  # when FSS ``last_fss`` arrived (monotonic s)
         # control state
         self._ready: set[int] = set()
         self._done: dict[int, dict[str, Any]] = {}
@@ -159,9 +147,16 @@ class Node:
         self.executor = concurrent.futures.ThreadPoolExecutor(
             max_workers=1, thread_name_prefix=f"rpv-user-{pc}")
         self.state: Any = None
+        self.inline = False  # decided at start-up (see _inline)
+        self.warm_cpus = warm_cpus
+        self._warmers: list[Any] = []
+        self._fss_yield = os.environ.get("RPV_FSS_YIELD", "1") != "0"  # see _fss
+        self.cpu = CpuMeter()  # CPU seconds from the epoch to the last verdict
         self.post_result: dict[str, Any] | None = None
         self.vsync: VsyncClock | None = None
         self.due_frames = self._count_due()
+        self._processes = not (self.me.is_sync and self.task.user is None
+                               and not self.spec.outputs)
         self._fps_mark = (time.monotonic(), 0)
         self.stale = 0
         self.async_delays: list[float] = []
@@ -235,10 +230,32 @@ class Node:
             self.links.send_fss(pc, t, due)
         for pc in self.peer_loss.extra_fss_to:  # sync PC: nodes whose forwarders are lost
             self.links.send_fss(pc, t, due)
+        if self._fss_yield and self.me.fss_to:
+            # Unix-socket sends wake the reader with the "sync" hint: the kernel may queue
+            # it on our CPU, behind the work of this tick that we are about to do. Yielding
+            # once lets a successor queued here forward the FSS first; ~1 us when nothing
+            # else is runnable (an idle machine puts the reader on the idle CPU anyway).
+            # 4-stage pipeline at 30 fps, 3-deep arrival p50, loaded shared host: 0.80 and
+            # 0.86 ms with, 1.22 and 1.40 without (workers in threads); later, with inline
+            # built-ins, 0.76 and 0.62 with, 0.69 and 0.72 without: a gain under some
+            # loads, no loss seen. ``$RPV_FSS_YIELD=0`` turns it off.
+            os.sched_yield()
         self.peer_loss.on_fss(t)
-        self.fss_arrivals[t] = now
+        self.fss_received += 1
+        self.last_fss_at = now
         self.fss_late.append(now - due)
         self.dpm.on_fss(t, due, now)
+        if not self._processes:  # a pure sync PC is due no frame: no DPM wake-up per FSS
+            return
+        if (self.dpm.ticks_on_fss and self.fss_queue.empty() and self._epoch is not None
+                and self._epoch.done()):
+            # (Not before the epoch: a restarted node learns its join frame from it. FSS
+            # queued before then are the DPM loop's, in order, before any ticked here.)
+            try:  # this runs in a link callback, which would only log the exception
+                self.dpm.tick(t, due, now)
+            except Exception as exc:
+                self._fail(_reason(exc))
+            return
         self.fss_queue.put_nowait((t, due, now))
 
     async def _clock_loop(self) -> None:
@@ -266,7 +283,8 @@ class Node:
             frame.release()
             return
         self.store[input_name].setdefault(frame.meta.frame, []).append(frame)
-        self.arrived.set()
+        if self.dpm.waits_for_arrivals():  # else no task wakes for nothing, every frame
+            self.arrived.set()
 
     def release_below(self, input_name: str, frame: int, in_use: dict[int, ReceivedFrame],
                       deferred: dict[int, ReceivedFrame]) -> None:
@@ -284,10 +302,15 @@ class Node:
             del skipped[f]
 
     # -- control messages ---------------------------------------------------------------
+    def _on_fss(self, pc: int, t: int, due: float) -> None:
+        """FSS ``t`` from PC ``pc``, called as it is decoded (forwarded before anything else
+        of the tick happens)."""
+        if pc in self.me.fss_from or self.peer_loss.accepts_fss_from(pc):
+            self._fss(t, due)
+
     def _on_message(self, pc: int, ev: wire.Fss | wire.AsyncMessage | wire.Control) -> None:
         if isinstance(ev, wire.Fss):
-            if pc in self.me.fss_from or self.peer_loss.accepts_fss_from(pc):
-                self._fss(ev.t, ev.due)
+            self._on_fss(pc, ev.t, ev.due)
             return
         if isinstance(ev, wire.AsyncMessage):
             value = AsyncValue(decode_value(ev.value), ev.ts, pc)
@@ -449,14 +472,17 @@ class Node:
             s["clock_offset_ms"] = round(self.clock_offset * 1000, 4)
             if self.clock_rtt is not None:
                 s["clock_rtt_ms"] = round(self.clock_rtt * 1000, 4)
-        if self.fss_arrivals:
-            s["fss_received"] = len(self.fss_arrivals)
+        if self.fss_received:
+            s["fss_received"] = self.fss_received
             s["fss_arrival_late_ms"] = percentiles(self.fss_late)
         if self.async_delays:
             s["async_received"] = len(self.async_delays)
             s["async_delay_ms"] = percentiles(self.async_delays)
         if self.post_result:
             s["post"] = self.post_result
+        cpu = self.cpu.summary(max(self.counters.due, self.fss_received, 1))
+        if cpu is not None:
+            s["cpu"] = {**cpu, "inline_user": self.inline}
         loss = self.peer_loss.summary()
         if loss is not None:
             s["peer_loss"] = loss
@@ -483,7 +509,7 @@ class Node:
         (asyncio timers are ~1 ms coarse), so long (below 10 fps) that a collision is
         unlikely and the wait would slow the reports, or before the first FSS."""
         period = self.period
-        seen = self.fss_arrivals.get(self.last_fss)
+        seen = self.last_fss_at
         if seen is None or not 0.008 <= period <= 0.1:
             return 0.0
         delay = (0.5 * period - (time.monotonic() - seen)) % period
@@ -528,6 +554,7 @@ class Node:
                 drm = tg.create_task(self.links.run_drm(), name="DRM")
                 args = {**self.spec.args, "_pc": self.pc, "_frames": self.frames,
                         "_frame_rate": self.rate, "_node": self}
+                self.inline = self._inline(args)
                 if self.task.pre is not None:
                     self.state = await self._race(self.run_in_worker(self._call, "pre",
                                                                     self.task.pre, args))
@@ -548,9 +575,13 @@ class Node:
                             self.links.send_control(pc, "epoch", {"epoch": epoch})
                     self._epoch.set_result(epoch)
                     self.epoch = epoch
+                    self.cpu.start()
+                    self._start_warmers()
                     tg_clock.append(tg.create_task(self._clock_loop(), name="FSM-clock"))
                 else:
                     self.epoch = await self._race(self._epoch)
+                    self.cpu.start()
+                    self._start_warmers()
                     if self.frames and self.counters.due >= self.due_frames:
                         self._finished_frames = True  # rejoined after our last frame
                         self.all_verdicts.set()
@@ -565,12 +596,16 @@ class Node:
                     dpm.cancel()
                     for child in tg_clock:
                         child.cancel()
+                if self.due_frames:
+                    self.cpu.stop()
                 if self.task.post is not None:
                     self.post_result = await self._race(self.run_in_worker(
                         self._call, "post", self.task.post, self.state))
                 self._report_to_sync("done", self.summary())
                 await self._race(self._finish)
                 self.finished_at = time.monotonic()
+                if not self.due_frames:  # the sync PC: its work ends with the cluster's
+                    self.cpu.stop()
                 self._stopping = True
                 for child in (progress, watcher, drm):
                     child.cancel()
@@ -584,6 +619,7 @@ class Node:
             raise NodeFailed(reason, node=self.pc) from exc
         finally:
             self._stopping = True
+            stop_warmers(self._warmers)
             await self.links.close()
             self.executor.shutdown(wait=False, cancel_futures=True)
         cluster = {int(pc): d for pc, d in self._done.items()} if self.me.is_sync else {}
@@ -607,6 +643,26 @@ class Node:
             await task
         self._fatal.result()  # raises NodeFailed
         raise AssertionError("unreachable")
+
+    def _start_warmers(self) -> None:
+        """With ``warm_cpus``, the first node of each host starts that host's CPU warmers
+        (:mod:`rpv_async.node._warm`) on the FSS grid, converted to our clock."""
+        if not self.warm_cpus or self.epoch is None:
+            return
+        host = self.spec.host
+        if self.pc != min(pc for pc, n in self.conn.nodes.items() if n.host == host):
+            return
+        same_host = self.conn.node(self.conn.cluster.sync).host == host
+        epoch = self.epoch - (0.0 if same_host else (self.clock_offset or 0.0))
+        count = self.frames + self.max_lag if self.frames else 0
+        self._warmers = start_warmers(epoch, self.rate, count)
+
+    def _inline(self, args: dict[str, Any]) -> bool:
+        """Whether ``user`` runs on the loop thread (:attr:`TaskDef.inline`)."""
+        if os.environ.get(INLINE_ENV, "1") == "0" or self.task.user is None:
+            return False
+        inline = self.task.inline
+        return bool(inline(args)) if callable(inline) else bool(inline)
 
     def _warm_up(self) -> None:
         """Before the epoch: start the worker thread and fault in every send buffer's pages,

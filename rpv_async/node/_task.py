@@ -28,6 +28,7 @@ from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
@@ -56,6 +57,14 @@ class TaskDef:
     ``post``; without ``pre`` the state is the args dict itself. ``post(state)`` may return a
     JSON-able dict that is reported in the node's summary (``rpv.sink`` reports its checks).
     ``user=None`` makes a task that only takes part in synchronisation (``rpv.sync``).
+
+    ``inline``: ``user`` may run on the node's event-loop thread instead of the worker
+    thread — a bool, or a function of the node's args (as ``pre`` gets them) deciding per
+    node. Only for a task whose per-frame work is short and bounded (a few vectorised
+    passes over small frames: tens of microseconds), that never blocks or sleeps, and that
+    does not need ``outputs.cancelled`` to stop early: while it runs the node receives and
+    sends nothing, and the two thread hand-offs it saves (~25 us each here, and the GIL
+    ping-pong) cost more than the work. ``$RPV_INLINE=0`` runs every task in the worker.
     """
 
     keyword: str
@@ -63,6 +72,7 @@ class TaskDef:
     pre: PreFunc | None = None
     post: PostFunc | None = None
     doc: str = ""
+    inline: bool | Callable[[dict[str, Any]], bool] = False
 
 
 _REGISTRY: dict[str, TaskDef] = {}
@@ -298,3 +308,19 @@ def readonly(array: NDArray[Any]) -> NDArray[Any]:
     view = array.view()
     view.flags.writeable = False
     return view
+
+
+def encode_value(value: Any) -> Any:
+    """Async payloads: ndarrays travel as ``{"__nd__": [shape, dtype, bytes]}``."""
+    if isinstance(value, np.ndarray):
+        arr = np.ascontiguousarray(value)
+        return {"__nd__": [list(arr.shape), arr.dtype.str, arr.tobytes()]}
+    return value
+
+
+def decode_value(value: Any) -> Any:
+    """The inverse of :func:`encode_value` (a read-only array for ``__nd__``)."""
+    if isinstance(value, dict) and "__nd__" in value:
+        shape, dtype, data = value["__nd__"]
+        return np.frombuffer(data, dtype=np.dtype(dtype)).reshape(shape)
+    return value

@@ -23,11 +23,13 @@ The balance ``due == processed + incomplete + sum(dropped)`` holds per node by c
 from __future__ import annotations
 
 import math
+import resource
+import time
 from collections import Counter
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-__all__ = ["NodeCounters", "Verdict", "percentiles"]
+__all__ = ["CpuMeter", "NodeCounters", "Verdict", "percentiles"]
 
 
 @dataclass
@@ -77,9 +79,11 @@ class NodeCounters:
         self.latencies: list[float] = []
         self.queued = 0
         self.last_frame: int | None = None
+        self._due = 0  # sum(outcomes.values()), kept: read after every verdict
 
     def add(self, verdict: Verdict) -> None:
         self.outcomes[verdict.outcome] += 1
+        self._due += 1
         if verdict.latency is not None and verdict.outcome in ("processed", "incomplete"):
             self.latencies.append(verdict.latency)
         if verdict.queued:
@@ -88,7 +92,7 @@ class NodeCounters:
 
     @property
     def due(self) -> int:
-        return sum(self.outcomes.values())
+        return self._due
 
     @property
     def processed(self) -> int:
@@ -116,3 +120,34 @@ class NodeCounters:
             "balanced": self.check_balance(),
             "latency_ms": percentiles(self.latencies),
         }
+
+
+class CpuMeter:
+    """CPU seconds of this process and of the calling (event-loop) thread between
+    :meth:`start` and :meth:`stop` — the runtime's cost per frame in the node summary."""
+
+    def __init__(self) -> None:
+        self._start: tuple[float, float] | None = None
+        self.spent: tuple[float, float] | None = None  # (process, loop thread) seconds
+
+    @staticmethod
+    def _now() -> tuple[float, float]:
+        usage = resource.getrusage(resource.RUSAGE_SELF)
+        return usage.ru_utime + usage.ru_stime, time.thread_time()
+
+    def start(self) -> None:
+        self._start = self._now()
+
+    def stop(self) -> None:
+        if self._start is not None:
+            now = self._now()
+            self.spent = (now[0] - self._start[0], now[1] - self._start[1])
+
+    def summary(self, frames: int) -> dict[str, Any] | None:
+        """Totals and ms per frame (``frames`` > 0), or None before :meth:`stop`."""
+        if self.spent is None:
+            return None
+        process, loop = self.spent
+        return {"process_s": round(process, 4), "loop_thread_s": round(loop, 4),
+                "per_frame_ms": round(1000 * process / frames, 4),
+                "loop_per_frame_ms": round(1000 * loop / frames, 4), "frames": frames}

@@ -82,18 +82,27 @@ def check_pattern(arr: NDArray[Any], frame: int, *, part: slice | None = None) -
     """True when ``arr`` (or ``part`` of its bytes) holds frame ``frame``'s pattern."""
     b = _bytes(arr)
     n = b.size
-    lo, hi, _ = (part or slice(0, n)).indices(n)
-    head = np.frombuffer(np.int64(frame).tobytes(), np.uint8)[: min(8, n)]
-    if lo < 8 and not np.array_equal(b[lo : min(8, hi)], head[lo : min(8, hi)]):
-        return False
+    lo, hi = (0, n) if part is None else part.indices(n)[:2]
+    if lo < 8:
+        end = min(8, hi)
+        head = np.int64(frame).tobytes()  # native order, as fill_pattern writes it
+        if end > lo and b[lo:end].tobytes() != head[lo:end]:
+            return False
     start = max(lo, 8)
     if hi <= start:
         return True
     # body - base must be frame mod 256 everywhere: one subtraction into a cached scratch
-    # buffer and one comparison, no per-call allocation of a reference frame.
+    # buffer, then the comparison 8 bytes at a time (a uint64 view against the byte
+    # repeated), no per-call allocation of a reference frame (150 KB: 19 -> 13 us).
     scratch = _scratch(n)[start:hi]
     np.subtract(b[start:hi], _base(n)[start:hi], out=scratch)
-    return bool(np.all(scratch == np.uint8(frame & 255)))
+    value = frame & 255
+    words = scratch.size // 8 if start % 8 == 0 else 0  # the scratch buffer is 8-aligned
+    if words and np.count_nonzero(scratch[: 8 * words].view(np.uint64)
+                                  != np.uint64(value * 0x0101010101010101)):
+        return False
+    tail = scratch[8 * words:]
+    return not tail.size or bool(np.all(tail == np.uint8(value)))
 
 
 _SCRATCH = threading.local()  # per thread: several nodes may share a process (tests)
@@ -139,6 +148,31 @@ def _warm(args: dict[str, Any]) -> None:
         scratch = np.zeros(n, np.uint8)
         fill_pattern(scratch, 0)
         check_pattern(scratch, 0)
+
+
+#: Frame bytes (inputs + outputs) up to which a built-in task runs inline on the loop: a
+#: few vectorised passes over 512 KiB take ~60 us here (fill 9 us, check 19 us, copy 3 us
+#: for 150 KB), less than the two thread hand-offs of the worker path.
+INLINE_MAX_BYTES = 512 * 1024
+
+
+def _frame_bytes(args: dict[str, Any]) -> int | None:
+    node: Any = args.get("_node")
+    spec = getattr(node, "spec", None)
+    conn = getattr(node, "conn", None)
+    if spec is None or conn is None:
+        return None
+    total = sum(o.nbytes for o in spec.outputs.values() if not o.is_async)
+    for ispec in spec.inputs.values():
+        total += sum(conn.output(ref).nbytes * ispec.frames for ref in ispec.sources)
+    return int(total)
+
+
+def _cheap(args: dict[str, Any]) -> bool:
+    """``TaskDef.inline`` of source/relay/sink: bounded numpy passes over small frames (the
+    noise pattern, ~115 us per 150 KB, goes to the worker)."""
+    size = _frame_bytes(args)
+    return size is not None and size <= INLINE_MAX_BYTES and args.get("pattern") != "noise"
 
 
 # -- rpv.sync ---------------------------------------------------------------------------
@@ -203,7 +237,8 @@ def _source_post(state: _SourceState) -> dict[str, Any]:
 
 
 register(TaskDef("rpv.source", _source_user, _source_pre, _source_post,
-                 doc="Fills each output with the test pattern of the frame number."))
+                 doc="Fills each output with the test pattern of the frame number.",
+                 inline=_cheap))
 
 
 # -- rpv.relay --------------------------------------------------------------------------
@@ -224,7 +259,7 @@ def _relay_pre(args: dict[str, Any]) -> dict[str, Any]:
 
 
 register(TaskDef("rpv.relay", _relay_user, _relay_pre,
-                 doc="Copies its input to every output."))
+                 doc="Copies its input to every output.", inline=_cheap))
 
 
 # -- rpv.sink ---------------------------------------------------------------------------
@@ -304,7 +339,8 @@ def _sink_post(state: _SinkState) -> dict[str, Any]:
 
 
 register(TaskDef("rpv.sink", _sink_user, _sink_pre, _sink_post,
-                 doc="Verifies the test pattern, order and duplicates; measures latency."))
+                 doc="Verifies the test pattern, order and duplicates; measures latency.",
+                 inline=_cheap))
 
 
 # -- rpv.burn ---------------------------------------------------------------------------

@@ -36,11 +36,8 @@ def _not_started(*_: object) -> Any:
 
 
 def _pending_hint(receiver: Receiver) -> Callable[[], int] | None:
-    """The receiver's ``pending_bytes()`` (see :class:`Receiver`), if it has one; a receiver
-    that only exposes a wire ``decoder`` (the channel Link) is asked through that."""
+    """The receiver's optional ``pending_bytes()`` (see :class:`Receiver`)."""
     hint = getattr(receiver, "pending_bytes", None)
-    if hint is None:
-        hint = getattr(getattr(receiver, "decoder", None), "pending_bytes", None)
     return hint if callable(hint) else None
 
 

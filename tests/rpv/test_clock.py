@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import asyncio
+import sys
 import time
 
 import pytest
 
-from rpv_async.clock import Clock, MonotonicClock, VsyncClock
+from rpv_async.clock import Clock, MonotonicClock, VsyncClock, _loop_timer
 from rpv_async.testing import FakeClock
 
 
@@ -89,3 +90,28 @@ async def test_real_clock_never_wakes_early() -> None:
         await clock.wait_until(deadline)
         assert time.monotonic() >= deadline
     await clock.wait_until(time.monotonic() - 1.0)  # a past deadline returns at once
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="timerfd is Linux-only")
+async def test_timerfd_waits_complete_in_deadline_order_and_survive_a_cancel() -> None:
+    # The loop's timerfd (one wake-up per wait, no helper thread) serves concurrent waits:
+    # each returns at or after its own deadline, in deadline order, whatever order they
+    # were armed in; a cancelled wait that was the armed one leaves the others served.
+    loop = asyncio.get_running_loop()
+    assert _loop_timer(loop) is not None
+    clock = MonotonicClock()
+    base = time.monotonic()
+    order: list[int] = []
+
+    async def wait(i: int, offset: float) -> None:
+        await clock.wait_until(base + offset)
+        assert time.monotonic() >= base + offset
+        order.append(i)
+
+    cancelled = asyncio.ensure_future(clock.wait_until(base + 0.0005))
+    tasks = [asyncio.ensure_future(wait(i, off))
+             for i, off in ((2, 0.003), (0, 0.001), (1, 0.002))]
+    await asyncio.sleep(0)  # every wait armed
+    cancelled.cancel()
+    await asyncio.gather(*tasks)
+    assert order == [0, 1, 2]

@@ -127,7 +127,11 @@ async def test_complete_queuing_delivers_every_frame_and_latency_recovers() -> N
     post = s[3]["post"]
     _sink_in_order(post)
     assert post["frames"] == list(range(40))
-    lat = {f: v[3][f].latency for f in range(40)}
+    lat: dict[int, float] = {}
+    for f in range(40):
+        latency = v[3][f].latency
+        assert latency is not None, f  # every frame was processed, so it has a latency
+        lat[f] = latency
     base = sorted(lat[f] for f in range(10)) [5]
     peak = max(lat.values())
     # Five frames of 2.5 frame times queue 7.5 frame times of work: the peak is far above

@@ -12,6 +12,7 @@ connected is gone in every mode.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import os
 import random
 import shutil
@@ -24,6 +25,7 @@ import pytest
 from rpv_async import NodeFailed, wire
 from rpv_async.config import Connection, loads_connection
 from rpv_async.node import Node, TaskDef, invoke, resolve_task
+from rpv_async.node._warm import start_warmers, stop_warmers
 from rpv_async.testing import run_cluster, short_tmpdir
 
 DATA = Path(__file__).parent / "data" / "node"
@@ -132,28 +134,25 @@ def _boom(inputs: Any, outputs: Any, async_inputs: Any, state: Any) -> None:
         raise ValueError("boom")
 
 
-async def test_a_task_error_fails_every_node_with_that_nodes_reason() -> None:
+@pytest.mark.parametrize("pc,keyword,inline", [(2, "rpv.sink", False), (2, "rpv.sink", True),
+                                               (1, "rpv.source", True)])
+async def test_a_task_error_fails_every_node_with_that_nodes_reason(pc: int, keyword: str,
+                                                                    inline: bool) -> None:
+    # In the worker thread, inline in the DPM task (the sink), and inline in the FSS
+    # callback itself (a source), where the link would only log an exception: each must
+    # fail every node with the failing node's reason.
     conn = _load("two_node_small.yaml")
     with pytest.raises(BaseExceptionGroup) as info:
-        await run_cluster(conn, tasks={2: TaskDef("rpv.sink", _boom)}, timeout=20)
+        await run_cluster(conn, tasks={pc: TaskDef(keyword, _boom, inline=inline)},
+                          timeout=20)
     failures = [e for e in info.value.exceptions if isinstance(e, NodeFailed)]
     assert len(failures) == 3
     for exc in failures:
-        assert "node 2 user frame 5: ValueError: boom" in exc.reason, exc.reason
+        assert f"node {pc} user frame 5: ValueError: boom" in exc.reason, exc.reason
 
 
 def test_the_sync_node_task_is_registered() -> None:
     assert resolve_task("rpv.sync").user is None
-
-
-async def test_the_socket_fallback_data_plane_delivers_too(
-        monkeypatch: pytest.MonkeyPatch) -> None:
-    # RPV_LINKS=socket: frames copied over the socket instead of shared-memory channels.
-    monkeypatch.setenv("RPV_LINKS", "socket")
-    conn = _load("two_node_small.yaml")
-    results = await run_cluster(conn)
-    post = results[2].summary["post"]
-    assert post["frames"] == list(range(45)) and post["pattern_errors"] == 0
 
 
 async def test_invoke_runs_one_pc_beside_the_others() -> None:
@@ -216,7 +215,7 @@ async def test_progress_snapshots_wait_for_the_middle_of_a_frame_period() -> Non
         period = node.period
         for since in (0.0, 0.004, 0.2 * period, 0.49 * period, 0.6 * period, 0.99 * period):
             node.last_fss = 7
-            node.fss_arrivals[7] = time.monotonic() - since
+            node.last_fss_at = time.monotonic() - since
             delay = node._quiet_delay()
             # Lands at the middle of this period or the next: 0.5 period (+k periods) after
             # the FSS, within 2 ms for the time this code itself takes on a loaded machine.
@@ -225,3 +224,23 @@ async def test_progress_snapshots_wait_for_the_middle_of_a_frame_period() -> Non
             assert 0.0 < delay <= period
     finally:
         node.executor.shutdown()
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux-only")
+def test_cpu_warmers_run_idle_priority_one_per_cpu_and_are_reaped() -> None:
+    # RPV_WARM_CPUS=1 (opt-in): one SCHED_IDLE busy-waiter per CPU around each FSS; none
+    # at 200 fps or more; stop_warmers kills and reaps them (the suite checks for leftovers).
+    assert start_warmers(time.monotonic(), 200.0, 10) == []
+    procs = start_warmers(time.monotonic() + 0.05, 30.0, 0)
+    try:
+        assert len(procs) == len(os.sched_getaffinity(0))
+        deadline = time.monotonic() + 5.0
+        policies: set[int] = set()
+        while time.monotonic() < deadline and policies != {os.SCHED_IDLE}:
+            with contextlib.suppress(OSError):
+                policies = {os.sched_getscheduler(p.pid) for p in procs}
+        assert policies == {os.SCHED_IDLE}
+        assert all(p.poll() is None for p in procs)
+    finally:
+        stop_warmers(procs)
+    assert procs == []

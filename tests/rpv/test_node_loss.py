@@ -93,11 +93,18 @@ async def test_a_killed_optional_source_leaves_the_sink_running_on_the_other(
     assert [lp["pc"] for lp in loss["lost"]] == [2] and loss["lost"][0]["back_from"] is None
     since = loss["lost"][0]["since"]
     assert KILL_AFTER - 5 <= since <= KILL_AFTER + 15  # noticed within half a second
-    # Every frame from the loss on ran without 2.out, and only without it (+-2: frames in
-    # flight when it died).
-    assert FRAMES - since - 15 <= loss["missing_by_source"]["2.out"] <= FRAMES - since + 2
-    assert loss["missing_by_source"].get("1.out", 0) <= 5, loss  # (late on a loaded host)
-    assert FRAMES - since - 15 <= loss["degraded"] <= FRAMES - since + 5, loss
+    # The frames the sink ran from ``since`` (the first frame that may lack 2.out) lacked
+    # it, except at most 2 that PC 2 had delivered before it died and the sink had not
+    # judged yet (its lag); before ``since``, at most 2 lacked it: in flight when it died,
+    # and at most 5 because they reached the sink late (a loaded host; the same allowance
+    # as 1.out below). Frames the sink dropped for lateness never ran: not counted.
+    ran_after = sum(f >= since for f in sink["post"]["frames"])
+    missing_2 = loss["missing_by_source"]["2.out"]
+    assert ran_after - 2 <= missing_2 <= ran_after + 2 + 5, (ran_after, loss)
+    missing_1 = loss["missing_by_source"].get("1.out", 0)
+    assert missing_1 <= 5, loss  # (late on a loaded host)
+    # degraded = the frames run with some source missing: those lacking 2.out or 1.out.
+    assert max(missing_2, missing_1) <= loss["degraded"] <= missing_2 + missing_1, loss
     assert abs(loss["frames_without"]["2"] - (FRAMES - since)) <= 2, loss
     assert not os.path.exists(result.run_dir)
     # (The suite's autouse fixture checks for child processes and /dev/shm/rpv* segments.)

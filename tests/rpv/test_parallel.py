@@ -234,7 +234,7 @@ async def test_spatial_workers_scale_on_two_cores(tmp_path: Path) -> None:
     # source nodes compete for the same cores, and other work may take one of them.
     if (os.cpu_count() or 1) < 2:
         pytest.skip("needs 2 cores")
-    busy = []
+    busy: list[tuple[dict[int, float], list[float]]] = []
     for _attempt in range(2):
         # Other work may take a core during a run: measure the free cores around both runs
         # and judge only a pair measured on a free machine (seen: a job starting between

@@ -30,6 +30,22 @@ def test_pattern_detects_a_single_flipped_byte() -> None:
     assert not check_pattern(arr, 9)
 
 
+@pytest.mark.parametrize("n", [9, 15, 16, 17, 1001])
+def test_pattern_check_sees_every_byte_of_odd_sizes_and_parts(n: int) -> None:
+    # The body is compared 8 bytes at a time plus a tail: a flip in the header, the first
+    # word, the last word or the tail is seen, for whole frames and for byte ranges.
+    arr = np.zeros(n, np.uint8)
+    fill_pattern(arr, 300)
+    assert check_pattern(arr, 300)
+    for i in sorted({0, 7, 8, 15, n // 2, n - 9, n - 1} & set(range(n))):
+        bad = arr.copy()
+        bad[i] ^= 0x10
+        assert not check_pattern(bad, 300), i
+        assert check_pattern(bad, 300, part=slice(i + 1, n))  # the range after the flip
+        assert not check_pattern(bad, 300, part=slice(i, n)), i
+        assert check_pattern(bad, 300, part=slice(0, i))
+
+
 def test_classify_tells_the_three_fallbacks_apart() -> None:
     n = 1000
     partial = np.zeros(n, np.uint8)

@@ -302,6 +302,9 @@ class _DecoderReceiver:
     def buffer_updated(self, nbytes: int) -> None:
         self.events.extend(self.decoder.buffer_updated(nbytes))
 
+    def pending_bytes(self) -> int:
+        return self.decoder.pending_bytes()
+
     def fds_received(self, fds: list[int]) -> None:
         pass
 

@@ -13,7 +13,11 @@ nodes:
     fallback_value: 7
     args: {ms: 83.3, first: 10, last: 14, mode: sleep, cooperative: true}
     inputs: {in: {from: 1.out}}
-    outputs: {out: {shape: [120, 160, 2], dtype: uint8}}
+    # 4 send buffers: a frame that misses its deadline keeps its buffer until the
+    # cancelled burn returns (the worker may still write it), the sink holds up to two
+    # (one it reads, one queued), and the fallback needs one more. With 3, a stall that
+    # delays the worker's return made the fallback a no_buffer drop (1 run in ~10).
+    outputs: {out: {shape: [120, 160, 2], dtype: uint8, buffers: 4}}
   3:
     keyword: rpv.sink
     error_mode: incomplete_data

@@ -37,12 +37,26 @@ stays within ``max_drift`` of its last measurement. Offline, 6 cameras, all moti
 21.5 / 50.0 -> 19.7 / 49.7 and 21.5 / 49.1 (the walk's feet had been swapped for good in one
 run: 192 -> 15-25 mm); the turn's last 45-degree sector 0.54 -> 0.87 good.
 
+Feet (beyond the paper, 2026-12-12 evening): the trackers' foot points are silhouette
+centroids, off the foot points by 1-3 px per view in a view-dependent way; the integrator
+fuses once, fits the figure to those points, synthesises where each camera's tracker puts
+each foot (:func:`mocap.fusion.foot_offsets`, pan from :func:`mocap.fusion.foot_pan`),
+moves the observed feet by the difference and fuses again (``foot_model``); a point the
+good views cannot reconstruct may use the views its tracker doubted (``doubtful_views``).
+Offline, 6 cameras, all motions pooled, feet median / p95 mm, with the 2-D tracking of
+commit 563680f: 11.6 / 36.2 and 11.9 / 32.7 without -> 12.0 / 30.0 and 11.6 / 29.9 with
+(walk 19.7 -> 16.1, turn 18.1 -> 14.8 mm median; the static cross and reach 6-7 -> 10
+mm; cross's hands no longer swapped in that run), every 45-degree sector of the turn
+good. Cost: integrate + predicted_views ~3.2 -> ~5.6-6.5 ms CPU a frame (the second
+fusion ~1 ms, the synthetic feet ~1-1.5 ms).
+
 Units: world metres, Z up; image pixels (OpenCV); time in seconds; NaN = not observed.
 Points are in ``mocap.body.POINT_NAMES`` order.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time as _time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -57,6 +71,9 @@ from mocap.fusion import (
     Method,
     PredictedViews,
     body_occluders,
+    feet_moved,
+    foot_offsets,
+    foot_pan,
     fuse_points,
     head_to_torso,
     limit_drift,
@@ -64,6 +81,7 @@ from mocap.fusion import (
     rigid_torso,
     select_pair,
 )
+from mocap.geometry import CameraGroup
 
 __all__ = [
     "FrameResult",
@@ -71,6 +89,7 @@ __all__ = [
     "OfflineRun",
     "Pipeline",
     "RunInput",
+    "doubtful_observations",
     "observation_arrays",
     "open_input",
     "make_studio",
@@ -142,6 +161,10 @@ class _State:
     pose: Any = None
     last_measured: NDArray[np.float64] = field(
         default_factory=lambda: np.full((N_POINTS, 3), np.nan))
+    # (C, 2, 2) px: the feet predictions the trackers were given (last predicted_views()).
+    feet_uv: NDArray[np.float64] | None = None
+    # The body pan of the predicted figure (radians; last predicted_views()), or None.
+    body_pan: float | None = None
 
 
 class Integrator:
@@ -167,6 +190,12 @@ class Integrator:
         max_drift: keep the prediction of a point that was not measured this frame within
             this many metres of its last measurement, and above the floor (None: off;
             :func:`mocap.fusion._anatomy.limit_drift`).
+        foot_model: correct the trackers' feet for where a silhouette foot point lies off
+            the foot point in each view (:func:`mocap.fusion.foot_offsets`, needs
+            ``model``): fuse, fit the figure, move the feet, fuse again (beyond the paper).
+        doubtful_views: let a point that the good views cannot reconstruct use the views
+            its tracker found but doubted (``integrate(doubtful=...)``, e.g. a lifted foot
+            the side views take for the farther foot).
     """
 
     def __init__(
@@ -184,6 +213,8 @@ class Integrator:
         body_occlusion: bool = True,
         torso_from_head: bool = True,
         max_drift: float | None = 0.15,
+        foot_model: bool = True,
+        doubtful_views: bool = True,
     ) -> None:
         if len(cameras) < 2:
             raise ValueError(f"Integrator: need at least 2 cameras, got {len(cameras)}")
@@ -207,6 +238,9 @@ class Integrator:
         self._head_torso = head_to_torso(model) if (model is not None and torso_from_head) \
             else None
         self.max_drift = max_drift
+        self.foot_model = foot_model and model is not None
+        self.doubtful_views = doubtful_views
+        self._group = CameraGroup(self.cameras)
         self._centers = np.array([np.asarray(c.center, dtype=np.float64) for c in self.cameras])
         self._state = _State()
 
@@ -230,7 +264,11 @@ class Integrator:
 
             fit = body.solve_ik(self.model, predicted, self.ik_config, previous=self._state.pose)
             occluders = body_occluders(self.model, fit.joints)
-        return predict_views(self.cameras, predicted, self.radii, occluders=occluders)
+            self._state.body_pan = float(fit.pose.pan)
+        views = predict_views(self.cameras, predicted, self.radii, occluders=occluders)
+        # What the trackers get as their feet predictions, for the foot model.
+        self._state.feet_uv = views.uv[:, _LEFT_FOOT:_RIGHT_FOOT + 1].copy()
+        return views
 
     def integrate(
         self,
@@ -239,6 +277,7 @@ class Integrator:
         uv: ArrayLike,
         seen: ArrayLike | None = None,
         present: ArrayLike | None = None,
+        doubtful: ArrayLike | None = None,
     ) -> FrameResult:
         """Integrate one frame's 2-D observations.
 
@@ -250,6 +289,10 @@ class Integrator:
             seen: ``(C, 6)`` which observations may be used (tracker: visible and not
                 occluded); default every finite ``uv``.
             present: ``(C,)`` which cameras delivered; default those with any finite ``uv``.
+            doubtful: ``(C, 6)`` observations the tracker found but flagged unreliable
+                (found, not visible, not predicted occluded; see
+                :func:`observation_arrays`), used only for a point the other views cannot
+                reconstruct (:func:`mocap.fusion.fuse_points`); default none.
 
         Returns:
             The :class:`FrameResult`; the prediction for the next frame is updated.
@@ -278,7 +321,36 @@ class Integrator:
             mode=self.mode,
             max_reprojection_px=self.max_reprojection_px,
             max_ray_gap=self.max_ray_gap,
+            doubtful=None if (doubtful is None or not self.doubtful_views)
+            else np.logical_and(doubtful, here[:, None]),
         )
+        if self.foot_model:
+            offsets = self._foot_offsets(fused, prior)
+            if offsets is not None:
+                # Fused again with the feet moved: the corrected feet may settle their
+                # labels and outlier views differently (re-fitting only the feet with the
+                # first pass's labels and views: feet p95 41 / 33 -> 49 / 63 mm; keeping
+                # only the feet's labels: wave and reach feet swapped, ~190 mm). The hands
+                # keep the first pass's labels (half the cost of relabelling).
+                hands = fused.swapped[:, 0]
+                moved, ok2, doubt2 = feet_moved(
+                    obs, ok, None if (doubtful is None or not self.doubtful_views)
+                    else np.logical_and(doubtful, here[:, None]), offsets, hands)
+                again = fuse_points(
+                    self.cameras,
+                    moved,
+                    ok2,
+                    pair=pair,
+                    predicted=prior if np.isfinite(prior).any() else None,
+                    mode=self.mode,
+                    max_reprojection_px=self.max_reprojection_px,
+                    max_ray_gap=self.max_ray_gap,
+                    doubtful=doubt2,
+                    relabel=(1,),
+                )
+                swapped = again.swapped.copy()
+                swapped[:, 0] = hands
+                fused = dataclasses.replace(again, swapped=swapped)
         is_measured = np.asarray(fused.method >= Method.PAIR, dtype=bool)
         measured = np.where(is_measured[:, None], fused.points, np.nan)
         smoothed, predicted_next = self.filter.step(measured)
@@ -317,6 +389,31 @@ class Integrator:
             joints=joints,
             compute_s=_time.perf_counter() - start,
         )
+
+    def _foot_offsets(self, fused: Any, prior: NDArray[np.float64]) -> Any:
+        """Where each camera's silhouette foot points lie off the foot points, ``(C, 2, 2)``
+        px (:func:`mocap.fusion.foot_offsets`), or None: the figure fitted to this frame's
+        points as the trackers' raw feet give them (so that the correction does not feed on
+        itself; points not measured are predicted), its pan the predicted figure's moved
+        towards the feet's facing (:func:`mocap.fusion.foot_pan`), the feet predictions
+        those the trackers had."""
+        from mocap import body
+
+        state = self._state
+        if state.feet_uv is None:
+            return None
+        measured = np.asarray(fused.method >= Method.PAIR, dtype=bool)
+        points = np.where(measured[:, None], fused.points, prior)
+        if not np.isfinite(points).all():
+            return None
+        body_pan = state.body_pan
+        if body_pan is None:  # no predicted figure (first frame, or body_occlusion off)
+            fit = body.solve_ik(self.model, points, self.ik_config, previous=state.pose)
+            body_pan = float(fit.pose.pan)
+        pan = foot_pan(points[_LEFT_FOOT], points[_RIGHT_FOOT], body_pan)
+        config = dataclasses.replace(self.ik_config, estimate_pan=False, pan=pan)
+        fit = body.solve_ik(self.model, points, config, previous=state.pose)
+        return foot_offsets(self._group, self.model, fit.joints, state.feet_uv)
 
     def _choose_pair(self, prior: NDArray[np.float64], here: NDArray[np.bool_]) -> tuple[int, int]:
         """The frontal pair from the predicted feet (paper 3.5.2) among the cameras that
@@ -385,6 +482,7 @@ class Pipeline:
         c = len(self.cameras)
         uv = np.full((c, N_POINTS, 2), np.nan)
         seen = np.zeros((c, N_POINTS), dtype=bool)
+        doubtful = np.zeros((c, N_POINTS), dtype=bool)
         present = np.zeros(c, dtype=bool)
         for ci, image in enumerate(images):
             if image is None:
@@ -393,8 +491,9 @@ class Pipeline:
             obs = self.trackers[ci].update(image, views.uv[ci], tracker_visibility[ci])
             self.last_observations[ci] = obs
             uv[ci], seen[ci] = observation_arrays(obs)
+            doubtful[ci] = doubtful_observations(obs)
             present[ci] = True
-        return self.integrator.integrate(frame, time, uv, seen, present)
+        return self.integrator.integrate(frame, time, uv, seen, present, doubtful)
 
 
 def observation_arrays(obs: Any) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
@@ -404,6 +503,15 @@ def observation_arrays(obs: Any) -> tuple[NDArray[np.float64], NDArray[np.bool_]
     usable = np.asarray(obs.visible, dtype=bool) & ~np.asarray(obs.occluded, dtype=bool)
     usable &= np.isfinite(uv).all(axis=1)
     return uv, usable
+
+
+def doubtful_observations(obs: Any) -> NDArray[np.bool_]:
+    """``(6,)`` the points a tracker's ``Observation2D`` found but flagged unreliable in this
+    view: found, not visible, not predicted occluded (a foot behind the other, a covered
+    head). :meth:`Integrator.integrate` uses them only where nothing better exists."""
+    found = np.isfinite(np.asarray(obs.positions, dtype=np.float64)).all(axis=1)
+    return np.asarray(found & ~np.asarray(obs.visible, dtype=bool)
+                      & ~np.asarray(obs.occluded, dtype=bool), dtype=bool)
 
 
 def make_studio(cameras: int = 6, motion: str = "turn", seed: int = 0, frames: int = 300,

@@ -24,6 +24,7 @@ Everything goes into one JSON (``--json``, default ``runs/bench/mocap.json``) wh
     .venv/bin/python scripts/bench_mocap.py --realtime        # everything (~6 min)
     .venv/bin/python scripts/bench_mocap.py --quick           # every figure, short runs
     .venv/bin/python scripts/bench_mocap.py --no-cluster --frames 90 --cameras 2
+    .venv/bin/python scripts/bench_mocap.py --no-cluster --no-foot-model --no-doubtful-views
     .venv/bin/python scripts/bench_mocap.py --skip-accuracy --cluster-frames 300
 
 Figures are from one run on whatever machine runs it (the project's 2-core box is shared;
@@ -53,9 +54,10 @@ SECTOR_MIN_SHARE = 0.9
 TURN_MAX_MEAN_MM = 40.0
 
 
-def run_motion(motion: str, cameras: int, frames: int, seed: int, mode: str) -> dict[str, Any]:
+def run_motion(motion: str, cameras: int, frames: int, seed: int, mode: str,
+               **integrator: Any) -> dict[str, Any]:
     studio = make_studio(cameras, motion, seed, frames)
-    pipe = studio_pipeline(studio, mode=mode)
+    pipe = studio_pipeline(studio, mode=mode, **integrator)
     truth = {f: studio.ground_truth(f).points for f in range(frames)}
     start = time.perf_counter()
     run = run_offline(pipe, range(frames), lambda c, f: studio.render(c, f).yuyv,
@@ -116,13 +118,17 @@ def bench_accuracy(args: argparse.Namespace) -> dict[str, Any]:
         frames = args.turn_frames if motion == "turn" else args.frames
         print(f"  {motion}: {frames} frames, {args.cameras} cameras ...", file=sys.stderr,
               flush=True)
-        runs.append(run_motion(motion, args.cameras, frames, args.seed, args.mode))
+        runs.append(run_motion(motion, args.cameras, frames, args.seed, args.mode,
+                               foot_model=not args.no_foot_model,
+                               doubtful_views=not args.no_doubtful_views))
     raw = np.concatenate([r["raw"] for r in runs])
     smooth = np.concatenate([r["smooth"] for r in runs])
     per_motion = {r["motion"]: table(r["raw"]) for r in runs}
     result: dict[str, Any] = {
         "cameras": args.cameras,
         "mode": args.mode,
+        "foot_model": not args.no_foot_model,
+        "doubtful_views": not args.no_doubtful_views,
         "seed": args.seed,
         "frames": {r["motion"]: len(r["results"]) for r in runs},
         "offline_fps": {r["motion"]: round(len(r["results"]) / r["wall_s"], 1) for r in runs},
@@ -138,13 +144,18 @@ def bench_accuracy(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def cluster_config(out: Path, frames: int, fault: dict[int, dict[str, int]] | None,
-                   tag: str) -> Path:
+                   tag: str, foot_model: bool = True) -> Path:
     """configs/mocap_6cam.yaml with the run folder moved under runs/bench and, for the
     camera-loss runs, fault-injection arguments on some camera PCs (``fail_at``: the
     process crashes at that frame -- the config's ``optional``/``restart`` let the cluster
     carry on and start it again; ``stop_at``: the camera goes dark, see mocap.nodes)."""
     text = Path("configs/mocap_6cam.yaml").read_text()
     text = text.replace("out: runs/mocap_6cam", f"out: {out}")
+    if not foot_model:
+        # Into the integration node's args, after its `out:` line.
+        at = text.index(f"out: {out}")
+        end = text.index("\n", at) + 1
+        text = text[:end] + "      foot_model: false\n" + text[end:]
     for pc, extra in (fault or {}).items():
         anchor = f"  {pc}: *camera\n"
         if anchor not in text:
@@ -163,7 +174,7 @@ def run_cluster(args: argparse.Namespace, tag: str, *, realtime: bool,
     """One ``rpv-sim`` run of the 6-camera cluster; its figures from the run folder."""
     frames = args.cluster_frames
     out = Path(args.work) / f"run_{tag}"
-    config = cluster_config(out, frames, fault, tag)
+    config = cluster_config(out, frames, fault, tag, foot_model=not args.no_foot_model)
     sim_json = Path(args.work) / f"sim_{tag}.json"
     cmd = [sys.executable, "-m", "rpv_async.cli.sim", str(config), "--frames", str(frames),
            "--quiet", "--summary-json", str(sim_json)]
@@ -321,6 +332,10 @@ def main() -> int:
     p.add_argument("--motions", nargs="+", default=list(MOTIONS), choices=MOTIONS)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--mode", choices=("nview", "pair"), default="nview")
+    p.add_argument("--no-foot-model", action="store_true",
+                   help="integrator without the silhouette foot model (mocap.fusion.foot_offsets)")
+    p.add_argument("--no-doubtful-views", action="store_true",
+                   help="integrator without the doubtful-view fallback of fuse_points")
     p.add_argument("--no-cluster", action="store_true", help="skip the live cluster runs")
     p.add_argument("--cluster-frames", type=int, default=None, help="live frames (900)")
     p.add_argument("--cluster-timeout", type=float, default=240.0)

@@ -10,8 +10,13 @@ First the left/right labels of hands and feet are made consistent across the cam
 2. **Pair**: the paper's method -- the selected frontal camera pair (:func:`select_pair`), the
    point on ray 1 nearest ray 2 (eq. 5). Accepted when both cameras of the pair see the point
    and the rays pass within ``max_ray_gap`` metres of each other.
-3. **Predicted**: the filter's prediction for this frame, when given.
-4. Otherwise NaN.
+3. **Doubtful views** (beyond the paper): a point still without a position whose good
+   views plus the views the tracker found but doubted (``doubtful``: e.g. the farther of two
+   feet one behind the other, which the 2-D tracker cannot tell from a lifted foot) number
+   two or more is triangulated from all of them (N-view as in 1, the same threshold), so
+   that a foot that every side view doubts is still measured rather than predicted.
+4. **Predicted**: the filter's prediction for this frame, when given.
+5. Otherwise NaN.
 
 The per-point :class:`Method` flag records which was used. ``mode="pair"`` skips step 1,
 which is the paper's system exactly.
@@ -91,6 +96,8 @@ def fuse_points(
     max_reprojection_px: float = 4.0,
     max_ray_gap: float = 0.05,
     fix_labels: bool = True,
+    doubtful: ArrayLike | None = None,
+    relabel: tuple[int, ...] = (0, 1),
 ) -> FusedPoints:
     """Reconstruct each point from the cameras that see it, with fallbacks (module docstring).
 
@@ -107,6 +114,11 @@ def fuse_points(
         max_ray_gap: eq. 5 acceptance threshold on the distance between the two rays (m).
         fix_labels: first make the left/right labels of hands and feet consistent across
             cameras (:func:`mocap.fusion.fix_left_right`; needs 6 points).
+        doubtful: ``(C, P)`` bool, observations the tracker found but flagged unreliable
+            (not in ``seen``), tried only for points that nothing better reconstructs
+            (module docstring, step 3). They follow the left/right relabelling of ``uv``.
+        relabel: the left/right pairs ``fix_labels`` checks (indices into
+            :data:`mocap.fusion.LEFT_RIGHT_PAIRS`: 0 hands, 1 feet).
 
     Returns:
         :class:`FusedPoints`.
@@ -145,9 +157,21 @@ def fuse_points(
     todo = np.ones(p, dtype=bool)
     group = cameras if isinstance(cameras, CameraGroup) else CameraGroup(cameras)
     swapped = np.zeros((c, len(LEFT_RIGHT_PAIRS)), dtype=bool)
+    doubt: NDArray[np.bool_] | None = None
+    if doubtful is not None:
+        doubt = np.asarray(doubtful, dtype=bool)
+        if doubt.shape != (c, p):
+            raise ValueError(f"doubtful: expected shape ({c}, {p}), got {doubt.shape}")
+        doubt = doubt & finite & ~ok
     if fix_labels and p == 6:
-        fixed = fix_left_right(group, obs, ok, predicted=pred)
+        fixed = fix_left_right(group, obs, ok, predicted=pred, pairs=relabel)
         obs, ok, swapped = fixed.uv, fixed.ok, fixed.swapped
+        if doubt is not None:
+            for q, (a, b) in enumerate(LEFT_RIGHT_PAIRS):
+                cams = np.flatnonzero(swapped[:, q])
+                doubt[cams, a], doubt[cams, b] = doubt[cams, b].copy(), doubt[cams, a].copy()
+            # A one-sided relabel moves one observation and empties the other slot.
+            doubt &= ~ok & np.isfinite(obs).all(axis=2)
     if mode == "nview":
         X, views, worst = _nview(group, obs, ok, max_reprojection_px)
         accepted = np.isfinite(X).all(axis=1)
@@ -171,6 +195,18 @@ def fuse_points(
         error_px[k] = np.maximum(e_i, e_j)
         method[k] = Method.PAIR
         todo[k] = False
+    if doubt is not None and mode == "nview":
+        extra = todo & doubt.any(axis=0) & ((ok | doubt).sum(axis=0) >= 2)
+        if extra.any():
+            X, views, worst = _nview(group, obs, (ok | doubt) & extra[None, :],
+                                     max_reprojection_px)
+            accepted = extra & np.isfinite(X).all(axis=1)
+            points[accepted] = X[accepted]
+            used[:, accepted] = views[:, accepted]
+            n_views[accepted] = views[:, accepted].sum(axis=0)
+            error_px[accepted] = worst[accepted]
+            method[accepted] = Method.NVIEW
+            todo &= ~accepted
     if pred is not None:
         fill = todo & np.isfinite(pred).all(axis=1)
         points[fill] = pred[fill]

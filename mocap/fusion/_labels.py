@@ -80,6 +80,7 @@ def fix_left_right(
     relabel_px: float = 10.0,
     overrule_hands: bool = False,
     overrule_feet: bool = True,
+    pairs: tuple[int, ...] = (0, 1),
 ) -> LabelFix:
     """Make the left/right labels of hands and feet consistent across cameras (module
     docstring). Points are in ``POINT_NAMES`` order (P = 6).
@@ -99,6 +100,8 @@ def fix_left_right(
             default) ``cross`` is 12-14 mm without it and 24-27 mm with it, and because it
             leans on the feet's labels, which the 2-D trackers get wrong at times, pooled
             hands p95 goes from 23-35 mm to ~640 mm.
+        pairs: which of :data:`LEFT_RIGHT_PAIRS` to check (0 hands, 1 feet); the others
+            are left as labelled (e.g. hands already made consistent in an earlier pass).
 
     Returns:
         :class:`LabelFix` (copies; the inputs are not modified).
@@ -111,6 +114,8 @@ def fix_left_right(
     feet: NDArray[np.float64] | None = None
     # Feet first: their orientation cue needs only the torso; the hands' needs the feet.
     for q in (1, 0):
+        if q not in pairs:
+            continue
         a, b = LEFT_RIGHT_PAIRS[q]
         prior = None
         if predicted is not None and np.isfinite(predicted[[a, b]]).all():

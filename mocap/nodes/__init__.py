@@ -27,7 +27,14 @@ from mocap.nodes._integrate import (
     output_pre,
     output_user,
 )
-from mocap.nodes._layout import BLOB_COLUMNS, POSE_COLUMNS, decode_blobs, encode_blobs, encode_pose
+from mocap.nodes._layout import (
+    BLOB_COLUMNS,
+    POSE_COLUMNS,
+    decode_blobs,
+    encode_blobs,
+    encode_pose,
+    encode_views,
+)
 from rpv_async.node import TaskDef, register
 
 __all__ = [
@@ -38,6 +45,7 @@ __all__ = [
     "decode_blobs",
     "encode_blobs",
     "encode_pose",
+    "encode_views",
     "integrate",
     "output",
     "track2d",

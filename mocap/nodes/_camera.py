@@ -23,9 +23,10 @@ Arguments (``args:`` in the connection file; the same block on every node of a c
 Per frame ``t`` (paced by the FSS): read frame ``t`` of this camera (a session shorter than
 the run wraps round), put it on output ``image`` (YUV422) when the node has one, and -- with
 tracking -- run the camera's :class:`mocap.track2d.Tracker` with the prediction from the
-integration node (async ``predicted`` (6, 3) world points and ``visibility`` (C, 6)) and
-write ``blobs`` (see :mod:`mocap.nodes._layout`). Without a prediction yet, the tracker
-predicts from its own history.
+integration node and write ``blobs`` (see :mod:`mocap.nodes._layout`): async ``views``
+(C, 6, 3), the prediction already projected into every camera with its visibility, when
+the config wires it; else ``predicted`` (6, 3) world points, projected here, and
+``visibility`` (C, 6). Without a prediction yet, the tracker predicts from its own history.
 """
 
 from __future__ import annotations
@@ -137,8 +138,22 @@ def _prerender(source: RunInput, cam: int, args: dict[str, Any]) -> NDArray[np.u
 def _prediction(
     state: CameraState, async_inputs: Any
 ) -> tuple[NDArray[np.float64] | None, NDArray[np.bool_] | None]:
-    """Predicted 2-D positions (6, 2) and visibility (6,) for this camera, or Nones."""
-    predicted = async_inputs.get("predicted") if async_inputs is not None else None
+    """Predicted 2-D positions (6, 2) and visibility (6,) for this camera, or Nones.
+
+    From async ``views`` (C, 6, 3: u, v, visible) when the config wires it -- the
+    integration node has projected the prediction into every camera already -- else from
+    ``predicted`` (6, 3) world points projected here and ``visibility`` (C, 6).
+    """
+    if async_inputs is None:
+        return None, None
+    views = async_inputs.get("views")
+    if views is not None:
+        per_camera = np.asarray(views.value, dtype=np.float64).reshape(-1, 6, 3)
+        if state.cam < len(per_camera):
+            uv = per_camera[state.cam, :, 0:2].copy()
+            unknown = ~np.isfinite(uv).all(axis=1)
+            return uv, (per_camera[state.cam, :, 2] > 0.5) | unknown
+    predicted = async_inputs.get("predicted")
     if predicted is None:
         return None, None
     points = np.asarray(predicted.value, dtype=np.float64).reshape(6, 3)

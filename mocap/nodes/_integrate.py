@@ -4,7 +4,9 @@ on a node of its own).
 
 ``mocap.integrate`` arguments: the input block of :mod:`mocap.nodes._camera` (``session`` or
 ``cameras``/``motion``/``seed``/``frames``: it needs the same calibration, and the ground
-truth when there is one), plus ``mode`` (``nview`` | ``pair``), ``out`` (run folder; absent
+truth when there is one), plus ``mode`` (``nview`` | ``pair``), ``foot_model`` (default
+true: :class:`mocap.pipeline.Integrator`'s silhouette foot correction, ~2.5 ms a frame),
+``out`` (run folder; absent
 = no files), ``mosaic`` (default true, needs the ``images`` input), ``mosaic_every``,
 ``mosaic_mode`` (``deferred``, the default: the mosaic frames' images are kept and the video
 is composed and encoded after the last frame, so that the live run spends nothing on it --
@@ -36,7 +38,7 @@ import numpy as np
 
 from mocap.fusion import Method
 from mocap.nodes._camera import open_run_input
-from mocap.nodes._layout import decode_blobs, encode_pose
+from mocap.nodes._layout import decode_blobs, encode_pose, encode_views
 from mocap.nodes._stats import StageClock, single_threaded
 from mocap.pipeline import FrameResult, Integrator, RunInput
 
@@ -83,7 +85,8 @@ def integrate_pre(args: dict[str, Any]) -> IntegrateState:
         raise ValueError(f"mode: expected 'nview' or 'pair', got {mode!r}")
     fps = float(args.get("_frame_rate") or source.fps)
     integrator = Integrator(pipe.cameras, fps=fps, model=pipe.integrator.model,
-                            mode=mode)  # type: ignore[arg-type]
+                            mode=mode,  # type: ignore[arg-type]
+                            foot_model=bool(args.get("foot_model", True)))
     state = IntegrateState(source=source, integrator=integrator, cameras=list(pipe.cameras),
                            clock=StageClock(args.get("_pc")))
     _warm_up(state)
@@ -162,8 +165,12 @@ def _integrate(inputs: Any, outputs: Any, state: IntegrateState) -> None:
     capture = float(meta.capture_ts) if meta is not None and meta.capture_ts else 0.0
     result = state.integrator.integrate(frame, frame / state.integrator.fps, uv, seen, present)
     views = state.integrator.predicted_views()
-    outputs.send_async("predicted", result.predicted_next.astype(np.float32))
-    if "visibility" in _async_outputs(state):
+    wired = _async_outputs(state)
+    if "views" in wired:
+        outputs.send_async("views", encode_views(views))
+    if "predicted" in wired:
+        outputs.send_async("predicted", result.predicted_next.astype(np.float32))
+    if "visibility" in wired:
         outputs.send_async("visibility", views.visible.astype(np.uint8))
     if "pose" in outputs:
         encode_pose(result, outputs["pose"])

@@ -9,6 +9,10 @@
 of the next frame (metres, NaN = unknown). ``visibility`` (async) ``(C, 6) uint8``: 1 where
 point k is predicted visible in camera c (Z-buffer, :func:`mocap.fusion.predict_views`).
 
+``views`` (async) ``(C, 6, 3) float32``: per camera and point the predicted image position
+``u, v`` (pixels, NaN = unknown) and ``visible`` (0/1): the same prediction as ``predicted``
+and ``visibility``, projected once by the integration node (:func:`encode_views`).
+
 ``pose`` (integration -> output) ``(6, 8) float32``: per point ``x, y, z`` reconstructed
 (metres), ``sx, sy, sz`` smoothed (metres), ``method`` (:class:`mocap.fusion.Method`),
 ``n_views``.
@@ -27,6 +31,7 @@ __all__ = [
     "decode_blobs",
     "encode_blobs",
     "encode_pose",
+    "encode_views",
 ]
 
 BLOB_COLUMNS = ("u", "v", "visible", "occluded", "confidence", "area")
@@ -58,6 +63,14 @@ def decode_blobs(
     uv = arr[:, 0:2].copy()
     usable = (arr[:, 2] > 0.5) & ~(arr[:, 3] > 0.5) & np.isfinite(uv).all(axis=1)
     return uv, usable, True
+
+
+def encode_views(views: Any) -> NDArray[np.float32]:
+    """A ``mocap.fusion.PredictedViews`` as the ``(C, 6, 3)`` float32 ``views`` array
+    (``u, v`` pixels, NaN = unknown; ``visible`` 0/1)."""
+    uv = np.asarray(views.uv, dtype=np.float32)
+    visible = np.asarray(views.visible, dtype=np.float32)
+    return np.concatenate([uv, visible[..., None]], axis=-1)
 
 
 def encode_pose(result: Any, out: NDArray[np.float32]) -> None:

@@ -47,6 +47,37 @@ def test_blob_layout_round_trip() -> None:
     assert not present and not usable.any() and np.isnan(uv).all()
 
 
+def test_the_cameras_use_the_integrators_projected_views_as_the_world_points() -> None:
+    """``views`` (projected once by the integration node) and the older ``predicted`` +
+    ``visibility`` pair give a camera the same 2-D prediction (float32: within 1e-3 px)."""
+    from types import SimpleNamespace
+
+    from mocap.nodes._camera import _prediction
+    from mocap.pipeline import Integrator, make_studio
+
+    studio = make_studio(6, "wave", 0, 4)
+    cams = list(studio.cameras)
+    integ = Integrator(cams, fps=studio.fps, model=studio.model)
+    for frame in range(2):
+        integ.integrate(frame, frame / 30.0, studio.ground_truth(frame).uv)
+    views = integ.predicted_views()
+    encoded = nodes.encode_views(views)
+    assert encoded.shape == (6, 6, 3) and encoded.dtype == np.float32
+    new = AsyncInputs({"views": AsyncValue(encoded, 0.0, 7)})
+    old = AsyncInputs({"predicted": AsyncValue(integ.predicted.astype(np.float32), 0.0, 7),
+                       "visibility": AsyncValue(views.visible.astype(np.uint8), 0.0, 7)})
+    for cam in range(6):
+        state = SimpleNamespace(cam=cam, camera=cams[cam])
+        uv_new, vis_new = _prediction(state, new)  # type: ignore[arg-type]
+        uv_old, vis_old = _prediction(state, old)  # type: ignore[arg-type]
+        assert uv_new is not None and uv_old is not None
+        np.testing.assert_allclose(uv_new, uv_old, atol=1e-3)
+        np.testing.assert_allclose(uv_new, views.uv[cam], atol=1e-3)
+        assert vis_new is not None and vis_old is not None
+        assert vis_new.tolist() == vis_old.tolist()
+    assert _prediction(SimpleNamespace(cam=0, camera=cams[0]), AsyncInputs({})) == (None, None)  # type: ignore[arg-type]
+
+
 class Sent:
     def __init__(self) -> None:
         self.values: dict[str, Any] = {}

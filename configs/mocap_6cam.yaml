@@ -7,8 +7,9 @@
 #   PC 7  mocap.integrate 3-D per point, viewpoint selection, filter, IK, occlusion
 #                         prediction; writes the run folder (points, BVH, mosaic, report)
 #
-# Predicted 3-D points and per-camera predicted visibility go back from PC 7 to the camera
-# PCs as async data, for the next frame's initial labelling and occlusion test.
+# The predicted blobs of the next frame, projected into every camera with their predicted
+# visibility (Z-buffer), go back from PC 7 to the camera PCs as async data, for the next
+# frame's initial labelling and occlusion test.
 #
 # To replay a recorded session folder (mocap synth -o DIR, or your own footage in that
 # layout) instead of the studio, change ONE line below: `session: null` -> `session: DIR`.
@@ -47,8 +48,8 @@ nodes:
       blobs: {shape: [6, 6], dtype: float32}
       image: {shape: [240, 320, 2], dtype: uint8}   # the YUV422 frame, for the mosaic
     async_inputs:
-      predicted: {from: 7.predicted}     # (6, 3) predicted world points, metres
-      visibility: {from: 7.visibility}   # (cameras, 6) predicted visible, 0/1
+      # The prediction projected into every camera: (cameras, 6, 3) u, v (px), visible 0/1
+      views: {from: 7.views}
   2: *camera
   3: *camera
   4: *camera
@@ -68,5 +69,4 @@ nodes:
       blobs: {from: [1.blobs, 2.blobs, 3.blobs, 4.blobs, 5.blobs, 6.blobs]}
       images: {from: [1.image, 2.image, 3.image, 4.image, 5.image, 6.image]}
     outputs:
-      predicted: {shape: [6, 3], dtype: float32, async: true}
-      visibility: {shape: [6, 6], dtype: uint8, async: true}
+      views: {shape: [6, 6, 3], dtype: float32, async: true}

@@ -100,7 +100,7 @@ def run_motion(
 def run_motion_integrator(motion: str, frames: int, seed: int) -> tuple[np.ndarray, list[float]]:
     """Errors ``(frames * 6, 12)``: six tracker errors then six prediction errors (px, -1 =
     not visible, NaN = not found / no prediction), from the closed loop of the pipeline."""
-    from mocap.pipeline import make_studio, studio_pipeline
+    from mocap.offline import make_studio, studio_pipeline
 
     st = make_studio(6, motion, seed, frames)
     pipe = studio_pipeline(st)

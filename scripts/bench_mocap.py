@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from mocap.fusion import Method
-from mocap.pipeline import make_studio, run_offline, studio_pipeline
+from mocap.offline import make_studio, run_offline, studio_pipeline
 from mocap.report import POINT_NAMES, TARGET_MEDIAN_MM, TARGET_P95_MM, point_errors
 
 MOTIONS = ("wave", "walk", "turn", "cross", "reach")

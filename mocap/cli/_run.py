@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from mocap.pipeline import open_input, run_offline
+from mocap.offline import open_input, run_offline
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

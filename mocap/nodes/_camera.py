@@ -7,7 +7,7 @@ Arguments (``args:`` in the connection file; the same block on every node of a c
   ``cameras`` (default 6), ``motion`` (default ``turn``), ``seed`` (default 0) and
   ``frames`` (studio session length; default the cluster's ``frames``, else 300);
 - ``camera``: this node's camera, 1-based (default: the node's PC number);
-- ``skin``: a skin model TOML (default: see :func:`mocap.pipeline.session_pipeline`);
+- ``skin``: a skin model TOML (default: see :func:`mocap.offline.session_pipeline`);
 - ``track`` (``mocap.capture`` only, default true): also track and send ``blobs``;
 - ``prerender`` (default false): read every frame of the run before the first FSS (the
   studio renders ~1.3 ms/frame of CPU, which a real camera does not spend: on a 2-core box
@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 
 from mocap.nodes._layout import encode_blobs
 from mocap.nodes._stats import StageClock, at_low_priority, single_threaded
-from mocap.pipeline import RunInput, open_input
+from mocap.offline import RunInput, open_input
 
 __all__ = ["CameraState", "capture_post", "capture_pre", "capture_user", "track2d_user"]
 

@@ -40,7 +40,8 @@ from mocap.fusion import Method
 from mocap.nodes._camera import open_run_input
 from mocap.nodes._layout import decode_blobs, encode_pose, encode_views
 from mocap.nodes._stats import StageClock, single_threaded
-from mocap.pipeline import FrameResult, Integrator, RunInput
+from mocap.offline import RunInput
+from mocap.pipeline import FrameResult, Integrator
 
 __all__ = [
     "IntegrateState",

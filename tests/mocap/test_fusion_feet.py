@@ -10,7 +10,8 @@ import pytest
 
 from mocap.fusion import Method, foot_offsets, foot_pan, fuse_points
 from mocap.geometry import Camera, CameraGroup
-from mocap.pipeline import Integrator, make_studio
+from mocap.offline import make_studio
+from mocap.pipeline import Integrator
 from mocap.track2d import feet_with_doubt
 
 

@@ -91,7 +91,7 @@ def test_occluders_hide_blobs_unless_they_are_the_blobs_own_part() -> None:
 
 def test_the_figure_as_occluders_predicts_the_studios_occlusions() -> None:
     from mocap.fusion import body_occluders
-    from mocap.pipeline import make_studio
+    from mocap.offline import make_studio
 
     studio = make_studio(6, "cross", seed=0, frames=90)
     cams = list(studio.cameras)

@@ -14,9 +14,9 @@ import pytest
 import mocap.nodes as nodes
 from mocap.nodes._camera import capture_post, capture_pre, capture_user
 from mocap.nodes._integrate import integrate_post, integrate_pre, integrate_user
+from rpv_async.channel import FrameMeta
 from rpv_async.config import loads_connection
 from rpv_async.node import AsyncInputs, AsyncValue, Inputs, Outputs, resolve_task
-from rpv_async.node._links import FrameMeta
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 STUDIO = {"cameras": 2, "motion": "wave", "seed": 0, "frames": 30, "_frames": 30}
@@ -53,7 +53,8 @@ def test_the_cameras_use_the_integrators_projected_views_as_the_world_points() -
     from types import SimpleNamespace
 
     from mocap.nodes._camera import _prediction
-    from mocap.pipeline import Integrator, make_studio
+    from mocap.offline import make_studio
+    from mocap.pipeline import Integrator
 
     studio = make_studio(6, "wave", 0, 4)
     cams = list(studio.cameras)

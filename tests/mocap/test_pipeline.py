@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from mocap.fusion import Method
-from mocap.pipeline import Pipeline, make_studio, run_offline, studio_pipeline
+from mocap.offline import make_studio, run_offline, studio_pipeline
+from mocap.pipeline import Pipeline
 from mocap.track2d import Observation2D
 
 
@@ -131,7 +132,7 @@ def test_mocap_run_refuses_bad_arguments(tmp_path: Path) -> None:
 def test_two_camera_studio_is_the_adjacent_frontal_pair_everywhere() -> None:
     import math
 
-    from mocap.pipeline import make_studio
+    from mocap.offline import make_studio
     from mocap.studio import Studio, frontal_pair
 
     for motion in ("turn", "wave", "walk"):

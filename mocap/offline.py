@@ -1,0 +1,311 @@
+"""Setting up a motion-capture pipeline, and running it offline.
+
+Where a run's frames, cameras and models come from -- the built-in synthetic studio
+(:func:`make_studio`, :func:`studio_pipeline`) or a recorded session folder
+(:func:`session_pipeline`) -- and :func:`open_input`, which opens either as the configs'
+``args`` describe it (the live ``mocap.capture`` / ``mocap.integrate`` nodes use it too).
+:func:`run_offline` drives a :class:`mocap.pipeline.Pipeline` over the frames in one
+process and writes a run folder (:class:`mocap.report.RunFolder`): what ``mocap run`` and
+the accuracy benchmark do.
+
+Units: world metres, Z up; time in seconds.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from mocap.pipeline import FrameResult, Pipeline
+
+__all__ = [
+    "OfflineRun",
+    "RunInput",
+    "make_studio",
+    "open_input",
+    "run_offline",
+    "session_pipeline",
+    "studio_pipeline",
+    "train_skin",
+]
+
+
+def make_studio(cameras: int = 6, motion: str = "turn", seed: int = 0, frames: int = 300,
+                **studio: Any) -> Any:
+    """A ``mocap.studio.Studio`` for a run.
+
+    Six (or 3-8) cameras: the studio's evenly spaced rig (paper Fig. 16). Two cameras: the
+    studio's two-camera set-up (:func:`mocap.studio.frontal_pair`), the *adjacent* pair of
+    the six-camera rig (60 degrees apart) that sees the subject most frontally at frame 0 --
+    the paper's two-camera set-up, and what ``mocap synth --cameras 2`` writes.
+    """
+    from mocap.studio import Studio
+
+    return Studio(cameras=cameras, motion=motion, seed=seed, frames=frames, **studio)
+
+
+def train_skin(studio: Any, frames: Sequence[int] | None = None) -> Any:
+    """Fit the eq. 1-2 skin model from studio renders and their ground-truth skin masks.
+
+    Args:
+        studio: a ``mocap.studio.Studio``.
+        frames: the training frames (default: three spread over the session), every camera.
+    """
+    from mocap.track2d import SkinModel
+
+    if frames is None:
+        frames = [0, studio.frames // 3, (2 * studio.frames) // 3]
+    views = [studio.render(c, f) for c in range(len(studio.cameras)) for f in frames]
+    return SkinModel.fit([v.bgr for v in views], [v.skin_mask for v in views])
+
+
+def studio_pipeline(studio: Any, *, skin: Any = None, **integrator: Any) -> Pipeline:
+    """A :class:`Pipeline` for a ``mocap.studio.Studio``: its cameras, one tracker per
+    camera with the empty room as background, the skin model trained on the studio
+    (:func:`train_skin`) unless given, and the studio subject's body model.
+
+    Args:
+        studio: the studio.
+        skin: a ``mocap.track2d.SkinModel`` (default: :func:`train_skin`).
+        **integrator: :class:`Integrator` keywords (``mode``, ``filter``, ...); ``fps`` and
+            ``model`` default to the studio's.
+    """
+    from mocap.track2d import BackgroundModel, Tracker
+
+    skin = skin if skin is not None else train_skin(studio)
+    cameras = list(studio.cameras)
+    trackers = [Tracker(skin, BackgroundModel(studio.background(c))) for c in range(len(cameras))]
+    integrator.setdefault("fps", studio.fps)
+    integrator.setdefault("model", studio.model)
+    return Pipeline(cameras, trackers, **integrator)
+
+
+def session_pipeline(
+    path: str | Path, *, skin: Any = None, **integrator: Any
+) -> tuple[Pipeline, Any]:
+    """A :class:`Pipeline` for a recorded session folder (``mocap.studio.load_session``).
+
+    What the trackers need beyond the calibration, in order of preference:
+
+    - skin model: ``skin`` (a ``SkinModel`` or a path to ``mocap train-color``'s TOML), else
+      ``DIR/skin.toml``, else -- for a session the studio synthesised (``session.toml``
+      names its motion and seed) -- trained on that studio;
+    - background per camera: ``DIR/background/<camera>.png`` (a frame of the empty room),
+      else the synthesising studio's empty room, else the per-pixel median of 15 frames
+      spread over the video (fine when the subject moves about, poor when they stay put);
+    - body model: ``subject_height`` from ``session.toml`` (default 1.7 m).
+
+    Returns ``(pipeline, session)``.
+    """
+    import cv2
+
+    from mocap.body import BodyModel
+    from mocap.studio import Studio, load_session
+    from mocap.track2d import BackgroundModel, SkinModel, Tracker
+
+    session = load_session(path)
+    root = Path(session.path)
+    names = list(session.cameras.names)
+    meta = session.meta
+    studio = None
+    if "motion" in meta and "seed" in meta:
+        try:
+            studio = Studio(cameras=session.cameras, motion=str(meta["motion"]),
+                            seed=int(meta["seed"]), frames=int(meta.get("frames") or 300),
+                            fps=session.fps, height=meta.get("subject_height"))
+        except ValueError:
+            studio = None  # not a studio motion (e.g. a user's label): no synthetic help
+    if isinstance(skin, str | Path):
+        skin = SkinModel.load(skin)
+    if skin is None and (root / "skin.toml").is_file():
+        skin = SkinModel.load(root / "skin.toml")
+    if skin is None:
+        if studio is None:
+            raise FileNotFoundError(
+                f"session {root}: no skin model; pass one (mocap train-color) or put skin.toml "
+                "in the session folder"
+            )
+        skin = train_skin(studio)
+    trackers = []
+    for c, name in enumerate(names):
+        png = root / "background" / f"{name}.png"
+        if png.is_file():
+            image = cv2.imread(str(png), cv2.IMREAD_COLOR)
+            if image is None:
+                raise ValueError(f"{png}: not a readable image")
+            background = BackgroundModel(np.asarray(image, dtype=np.uint8))
+        elif studio is not None:
+            background = BackgroundModel(studio.background(c))
+        else:
+            background = BackgroundModel.learn(_spread_frames(session, c, 15))
+        trackers.append(Tracker(skin, background))
+    integrator.setdefault("fps", session.fps)
+    integrator.setdefault("model", BodyModel.from_height(float(meta.get("subject_height", 1.7))))
+    return Pipeline(list(session.cameras), trackers, **integrator), session
+
+
+def _spread_frames(session: Any, cam: int, count: int) -> list[Any]:
+    with session.source(cam) as source:
+        total = session.frames or len(source)
+        picks = sorted({int(i) for i in np.linspace(0, max(total - 1, 0), count)})
+        return [source.read(i).copy() for i in picks]
+
+
+@dataclass
+class RunInput:
+    """Everything a run needs, from the built-in studio or a session folder
+    (:func:`open_input`).
+
+    Attributes:
+        pipeline: the :class:`Pipeline` (trackers and integrator).
+        read: ``read(camera_index, frame)`` -> YUYV image ``(H, W, 2)`` uint8.
+        fps: capture frame rate.
+        frames: frames available (the session's length, or the studio session's).
+        ground_truth: ``frame -> (6, 3)`` true points (metres), None without ground truth.
+        label: what is being replayed, for reports ("studio turn seed 0, 6 cameras").
+        close: release the video files (a no-op for the studio).
+        sources: the per-camera ``mocap.studio.FrameSource`` objects behind ``read`` (their
+            ``statistics()`` count dropped and repeated source frames).
+    """
+
+    pipeline: Pipeline
+    read: Callable[[int, int], Any]
+    fps: float
+    frames: int
+    ground_truth: Callable[[int], NDArray[np.float64]] | None
+    label: str
+    close: Callable[[], None]
+    sources: list[Any] = field(default_factory=list)
+
+
+def open_input(
+    *,
+    session: str | Path | None = None,
+    cameras: int = 6,
+    motion: str = "turn",
+    seed: int = 0,
+    frames: int = 300,
+    skin: Any = None,
+    **integrator: Any,
+) -> RunInput:
+    """Open the built-in studio (:func:`make_studio`) or, with ``session``, a session folder
+    (:func:`session_pipeline`) as a :class:`RunInput`. ``frames`` is the studio session's
+    length (ignored for a session folder, which has its own)."""
+    if session is None:
+        studio = make_studio(cameras, motion, seed, frames)
+        pipe = studio_pipeline(studio, skin=skin, **integrator)
+        # The studio's frame sources (live render, YUV422), like a camera's.
+        live = [studio.source(c) for c in range(len(studio.cameras))]
+        return RunInput(
+            pipeline=pipe,
+            read=lambda c, f: live[c].read(f),
+            fps=studio.fps,
+            frames=studio.frames,
+            ground_truth=lambda f: studio.ground_truth(f).points,
+            label=f"studio {motion} seed {seed}, {len(studio.cameras)} cameras",
+            close=lambda: None,
+            sources=live,
+        )
+    pipe, sess = session_pipeline(session, skin=skin, **integrator)
+    sources = [sess.source(c) for c in range(len(sess.cameras))]
+    truth = sess.truth_arrays()["points"] if sess.has_ground_truth else None
+
+    def close() -> None:
+        for src in sources:
+            src.close()
+
+    n = sess.frames if sess.frames is not None else min(len(src) for src in sources)
+    return RunInput(
+        pipeline=pipe,
+        read=lambda c, f: sources[c].read(f),
+        fps=sess.fps,
+        frames=int(n),
+        ground_truth=None if truth is None else (lambda f: truth[f]),
+        label=f"session {sess.path}, {len(sess.cameras)} cameras",
+        close=close,
+        sources=sources,
+    )
+
+
+@dataclass
+class OfflineRun:
+    """What :func:`run_offline` produced: per-frame results, the report summary, and the
+    run folder (None when none was written)."""
+
+    results: list[FrameResult]
+    summary: dict[str, Any]
+    folder: Path | None
+
+
+def run_offline(
+    pipeline: Pipeline,
+    frames: Iterable[int],
+    read: Callable[[int, int], Any | None],
+    *,
+    fps: float,
+    folder: str | Path | None = None,
+    ground_truth: Callable[[int], ArrayLike] | None = None,
+    mosaic: bool = True,
+    mosaic_every: int = 1,
+    extra: dict[str, Any] | None = None,
+) -> OfflineRun:
+    """Drive ``pipeline`` over ``frames`` in one process and (optionally) write a run folder.
+
+    Args:
+        pipeline: the :class:`Pipeline`.
+        frames: frame numbers, in order.
+        read: ``read(camera_index, frame) -> image`` (YUYV or BGR), or None for a camera
+            that has no frame (it is counted as a drop of that camera's node).
+        fps: capture frame rate (frame ``t`` is captured at ``t / fps``).
+        folder: write the run folder here (``mocap.report.RunFolder``); None = no files.
+        ground_truth: ``frame -> (6, 3)`` true points (metres), for the error figures.
+        mosaic, mosaic_every: the mosaic video, and which frames go in it.
+        extra: more entries for ``report.json``.
+
+    Latency here is capture-to-pose inside one process: from the start of reading the
+    frame's images to the fitted pose. Returns an :class:`OfflineRun`.
+    """
+    from mocap.report import RunFolder, RunStats, summarize
+
+    names = [str(getattr(c, "name", f"cam{i + 1:02d}")) for i, c in enumerate(pipeline.cameras)]
+    run = None
+    if folder is not None:
+        run = RunFolder(folder, pipeline.cameras, fps=fps, model=pipeline.integrator.model,
+                        mosaic=mosaic, mosaic_every=mosaic_every)
+    results: list[FrameResult] = []
+    latencies: list[float] = []
+    drops: dict[str, dict[str, int]] = {}
+    truth: dict[int, NDArray[np.float64]] = {}
+    n_frames = 0
+    wall0 = _time.perf_counter()
+    for frame in frames:
+        n_frames += 1
+        start = _time.perf_counter()
+        images = [read(c, frame) for c in range(len(pipeline.cameras))]
+        for c, image in enumerate(images):
+            if image is None:
+                node = drops.setdefault(names[c], {})
+                node["missing_frame"] = node.get("missing_frame", 0) + 1
+        result = pipeline.step(frame, frame / fps, images)
+        latencies.append(_time.perf_counter() - start)
+        results.append(result)
+        if ground_truth is not None:
+            truth[frame] = np.asarray(ground_truth(frame), dtype=np.float64)
+        if run is not None:
+            run.add(result, images, pipeline.last_observations,
+                    None if pipeline.last_views is None else pipeline.last_views.visible)
+    wall = _time.perf_counter() - wall0
+    stats = RunStats(frames_expected=n_frames, wall_s=wall, drops=drops, latencies_s=latencies,
+                     extra=dict(extra or {}))
+    gt = truth if ground_truth is not None else None
+    if run is not None:
+        summary = run.finish(stats, gt)
+        return OfflineRun(results, summary, run.folder)
+    summary = summarize(results, fps=fps, camera_names=names, stats=stats, ground_truth=gt)
+    return OfflineRun(results, summary, None)

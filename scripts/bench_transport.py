@@ -16,9 +16,13 @@ added, e.g. a whole-cluster section, and run with ``--only``):
 The producer runs in a child process (this script with ``--child``); it prints ``READY addr``
 when it listens (readiness is that line, never a sleep). Latencies are measured twice, with
 both processes pinned to one CPU and to two CPUs (wake-ups across cores cost far more on a
-VM), and compared with the floor of the same placement; throughput runs unpinned, each TCP
-trial paired with a raw trial just before or after it (alternately; ``--tcp-pairs``), so load
-drift hits both sides of a ratio. Figures are medians of one run; on a shared 2-core machine
+VM), and compared with the floor of the same placement; same-host throughput runs
+unpinned. TCP throughput stands for two machines, so by default (``--tcp-placement
+two_cpus``) producer and consumer are pinned to different CPUs, for our channel and the raw
+streamer alike (across machines they never share one; unpinned, the scheduler sometimes
+stacks both on one CPU and either figure halves); each TCP trial is paired with a raw trial
+just before or after it (alternately; ``--tcp-pairs``), so load drift hits both sides of a
+ratio. Figures are medians of one run; on a shared 2-core machine
 expect noise (the load average is recorded). Usage::
 
     python scripts/bench_transport.py [--json runs/bench/transport.json] [--quick]
@@ -305,6 +309,32 @@ async def _consume(link: Link, mode: str, count: int) -> dict[str, Any]:
             "peak_queue": inp.statistics()["peak"]}
 
 
+async def _throughput(link: Link, n: int, trials_wanted: int, *, size: int | None = None,
+                      pin: str | None = None) -> dict[str, Any]:
+    """Sustained-throughput trials of ``n`` frames; with ``size`` (TCP) each channel trial
+    is paired with a raw trial of the same frames, alternately before and after it, so load
+    drift on this shared machine hits both sides of each ratio alike."""
+    trials, ratios, raws = [], [], []
+    for i in range(trials_wanted):
+        if size is not None and i % 2:
+            raws.append(await _raw_stream_trial(size, n, pin))
+        trials.append(await _consume(link, "stream", n))
+        if size is not None:
+            if not i % 2:
+                raws.append(await _raw_stream_trial(size, n, pin))
+            ratios.append(trials[-1]["frames_per_s"] / raws[-1])
+    res: dict[str, Any] = {}
+    if ratios:
+        res["paired_ratio_vs_raw_tcp"] = statistics.median(ratios)
+        res["paired_ratios"] = ratios
+        res["paired_raw_frames_per_s"] = raws
+    best = sorted(trials, key=lambda r: r["frames_per_s"])[len(trials) // 2]
+    res.update(best)  # the median trial
+    res["trials_frames_per_s"] = [r["frames_per_s"] for r in trials]
+    res["lost_or_out_of_order"] = sum(r["lost_or_out_of_order"] for r in trials)
+    return res
+
+
 async def _channel_round(args: argparse.Namespace, child: _Child, via: str, size: int,
                          lat_frames: int, throughput: bool) -> dict[str, Any]:
     """One producer process: hop latency per placement, then (``throughput``) the
@@ -324,34 +354,24 @@ async def _channel_round(args: argparse.Namespace, child: _Child, via: str, size
         lat = await _consume(link, "latency", lat_frames)
         res["hop_latency_us"][placement] = lat["hop_latency_us"]
         res["hop_latency_at_decode_us"][placement] = lat["hop_latency_at_decode_us"]
-    _place(pid, None)  # throughput: the scheduler decides
     if throughput:
         # Frames per throughput trial: about 0.3-1 s each at the expected rates.
         n = {("unix", False): 20000, ("unix", True): 10000,
              ("tcp", False): 6000, ("tcp", True): 1000}[via, size > 200_000]
         if args.quick:
             n //= 10
-        trials, ratios, raws = [], [], []
-        # TCP: each channel trial is paired with a raw trial of the same frames, alternately
-        # before and after it, so load drift on this shared machine hits both sides of each
-        # ratio alike; more pairs than other cases, as both rates swing with where the
-        # scheduler puts the two processes.
-        for i in range(args.repeat if via == "unix" else args.tcp_pairs):
-            if via == "tcp" and i % 2:
-                raws.append(await _raw_stream_trial(size, n))
-            trials.append(await _consume(link, "stream", n))
-            if via == "tcp":
-                if not i % 2:
-                    raws.append(await _raw_stream_trial(size, n))
-                ratios.append(trials[-1]["frames_per_s"] / raws[-1])
-        if ratios:
-            res["paired_ratio_vs_raw_tcp"] = statistics.median(ratios)
-            res["paired_ratios"] = ratios
-            res["paired_raw_frames_per_s"] = raws
-        best = sorted(trials, key=lambda r: r["frames_per_s"])[len(trials) // 2]
-        res.update(best)  # the median trial
-        res["trials_frames_per_s"] = [r["frames_per_s"] for r in trials]
-        res["lost_or_out_of_order"] = sum(r["lost_or_out_of_order"] for r in trials)
+        if via == "unix":  # one host: the scheduler decides
+            _place(pid, None)
+            res.update(await _throughput(link, n, args.repeat))
+        else:  # TCP stands for two hosts, pinned apart; also unpinned (see the docstring)
+            for i, placement in enumerate(args.tcp_placement):
+                pin = None if placement == "any" else placement
+                _place(pid, pin)
+                got = await _throughput(link, n, args.tcp_pairs, size=size, pin=pin)
+                res.setdefault("tcp_placements", {})[placement] = got
+                if i == 0:
+                    res.update(got)  # the first placement is the headline figure
+    _place(pid, None)
     link.send_control("bye")
     await asyncio.sleep(0.05)  # let "bye" leave before we hang up
     await ep.aclose()
@@ -407,11 +427,13 @@ class _Sink(asyncio.BufferedProtocol):
             self.done.set_result(time.monotonic() - self.first)
 
 
-async def _raw_stream_trial(size: int, count: int) -> float:
+async def _raw_stream_trial(size: int, count: int, placement: str | None = None) -> float:
     """Frames/s of raw uvloop TCP streaming of ``count`` frames of ``size`` bytes from a
-    child process into a BufferedProtocol (the baseline the channel is compared with)."""
+    child process into a BufferedProtocol (the baseline the channel is compared with), the
+    two processes pinned as ``placement`` says (None: anywhere)."""
     child = _Child("stream", str(size), str(count), "-")
     try:
+        _place(child.proc.pid, placement)
         loop = asyncio.get_running_loop()
         done: asyncio.Future[float] = loop.create_future()
         host, port = child.address.rsplit(":", 1)
@@ -420,6 +442,7 @@ async def _raw_stream_trial(size: int, count: int) -> float:
         elapsed = await done
         transport.close()
     finally:
+        os.sched_setaffinity(0, set(_ALL_CPUS))  # the child is done with its pin
         child.finish()
     return count / elapsed
 
@@ -473,9 +496,15 @@ def verdicts(r: dict[str, Any]) -> dict[str, Any]:
             ratio = ch[f"tcp/{size}"]["paired_ratio_vs_raw_tcp"]
             out[f"tcp_fps_{size}_vs_raw_paired"] = {"ratio": ratio, "target": ">= 0.7",
                                                     "ok": ratio >= 0.7}
+            for placement, got in ch[f"tcp/{size}"].get("tcp_placements", {}).items():
+                ratio = got["paired_ratio_vs_raw_tcp"]
+                out[f"tcp_fps_{size}_vs_raw_paired[{placement}]"] = {
+                    "ratio": ratio, "target": ">= 0.7", "ok": ratio >= 0.7}
     if ch and raw:
         for size in (small, big):
-            ratio = ch[f"tcp/{size}"]["frames_per_s"] / raw[size]["frames_per_s"]
+            tcp = ch[f"tcp/{size}"]
+            tcp = tcp.get("tcp_placements", {}).get("any", tcp)  # the raw section is unpinned
+            ratio = tcp["frames_per_s"] / raw[size]["frames_per_s"]
             out[f"tcp_fps_{size}_vs_raw_section"] = {"ratio": ratio, "target": ">= 0.7",
                                                      "ok": ratio >= 0.7}
     return out
@@ -529,14 +558,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lat-rounds", type=int, default=3,
                     help="hop latency: fresh producer processes per size, sizes alternating; "
                          "the median over rounds is reported")
+    ap.add_argument("--tcp-placement", nargs="+", choices=[*PLACEMENTS, "any"], default=(
+                        ["two_cpus", "any"] if "two_cpus" in PLACEMENTS else ["any"]),
+                    help="TCP throughput trials, per placement: producer and consumer pinned "
+                         "to different CPUs (two_cpus, standing for two machines: the "
+                         "headline figure when first), or anywhere (any)")
     ap.add_argument("--tcp-pairs", type=int, default=9,
                     help="paired channel/raw TCP throughput trials per frame size; the "
                          "median ratio is reported")
     args = ap.parse_args(argv)
     tmp = tempfile.mkdtemp(prefix="rpvb", dir="/tmp")
-    results: dict[str, Any] = {"buffers": args.buffers, "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
-                                           "loadavg_before": os.getloadavg(),
-                                           "loop": "uvloop" if uvloop else "asyncio"}}
+    results: dict[str, Any] = {
+        "buffers": args.buffers, "tcp_placement": args.tcp_placement,
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
+                    "loadavg_before": os.getloadavg(), "loop": "uvloop" if uvloop else "asyncio"}}
     try:
         for name in args.only or list(SECTIONS):
             results[name] = SECTIONS[name](args, tmp)

@@ -168,8 +168,10 @@ def _window_feet(
 
 
 #: Levels (share of the way from the trousers' colour to the shoes' most shoe-like) at
-#: which the shoe pixels are cut into cores, lowest first, until two of them separate.
-_CORE_LEVELS = (0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
+#: which the shoe pixels are cut into cores, lowest first, until two of them separate
+#: (0.85 and 0.9 added 2026-12-12 late: seed 1's brown shoes touch along a rim that
+#: stays shoe-coloured up to 0.8; seed 1 96.2 -> 97.1 % detected).
+_CORE_LEVELS = (0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.85, 0.9)
 
 
 def _shoe_split(
@@ -203,6 +205,10 @@ def _shoe_split(
     need; on the studio the visible shoe's centroid is within 0.5 px of the projected
     foot centre), for the nearer the sole-band rule (:func:`_foot_in`) on the silhouette
     pixels nearest its core (shank included, as for a foot seen alone).
+    ``("overlap-specks", feet)`` is the same where the shoe colour also shows in specks
+    apart from the one shoe region (each under ``min_share`` of it: a shaded fold, the
+    sole's rim seen through a gap), which are dropped first (before 2026-12-12 late they
+    made the call give up, flagging the farther foot).
     ``("apart", [])`` when the shoes do not touch in the image (two shoe regions, the
     smaller at least ``min_share`` of the larger, one near each prediction): the
     farther foot is not behind the nearer's shoe, and the caller's window estimate
@@ -234,6 +240,16 @@ def _shoe_split(
     )
     if n_shoe < 2:
         return None
+    specks = False
+    if n_shoe > 2:
+        areas = shoe_stats[1:, cv2.CC_STAT_AREA]
+        big = np.flatnonzero(areas >= min_share * areas.max()) + 1
+        if len(big) == 1:
+            # One shoe region and specks of shoe colour (a shaded fold, the sole's rim
+            # seen through the gap): not two shoes apart but one region to split below.
+            shoe = (shoe_labels == big[0]).astype(np.uint8)
+            n_shoe = 2
+            specks = True
     if n_shoe > 2:
         # The shoes do not touch: two feet for sure, the farther one not behind the
         # nearer's shoe (though its heel may be behind the nearer leg's shank).
@@ -293,7 +309,7 @@ def _shoe_split(
                 out.append((mean, cov + np.eye(2) / 12, float(len(px))))
             else:
                 out.append(_foot_in(sil_px[0], sil_px[1], fh))
-        return "overlap", out
+        return ("overlap-specks" if specks else "overlap"), out
     return None
 
 
@@ -385,8 +401,10 @@ def feet_detail(
             estimates stand.
 
     Returns ``(positions (2, 2) NaN = not found, covariances (2, 2, 2), areas (2,),
-    ambiguous (2,) bool, apart (2,) bool)``; *apart*: the foot was measured on a blob of
-    its own (two blobs in the band), not on pixels shared with the other foot.
+    ambiguous (2,) bool, apart (2,) bool)``; *apart*: the foot was measured on pixels of
+    its own (two blobs in the band, one blob split side by side, or its own shoe pixels
+    where the shoes split one blob without specks dropped), so the tracker overrules a
+    predicted occlusion.
     """
     pos = np.full((2, 2), np.nan)
     apart = np.zeros(2, bool)
@@ -452,6 +470,11 @@ def feet_detail(
                 # where they pass each other in the side views.
             elif dx >= side_by_side * dy:
                 result = _window_feet(fx, fy, pred, hw, fh)
+                # Side by side in the image neither foot covers the other: a predicted
+                # occlusion (the Z-buffer's centre pixel behind the other shank) is
+                # overruled as for two blobs (seed 1: 97.1 -> 97.5 % detected; the
+                # revealed feet 1.5 px median off the truth).
+                apart[:] = True
             else:
                 # One foot behind the other. Where the shoes show it, each foot is
                 # measured on its own pixels; else both windows, so the pixels nearer the
@@ -464,19 +487,28 @@ def feet_detail(
                                         pred, fh, 2.0 * hw)
                 if shoes is None:
                     ambiguous[int(np.argmin(pred[:, 1]))] = True
-                elif shoes[0] == "overlap":
+                elif shoes[0].startswith("overlap"):
                     # The shoes tell the feet apart: both measured on their own pixels.
                     far = int(np.argmin(pred[:, 1]))
                     own = shoes[1]
+                    near_window = result[1 - far]
                     result = list(own)
+                    if shoes[0] == "overlap-specks" and near_window is not None:
+                        # Split after dropping specks, the cores are less sure: the
+                        # nearer foot keeps its window estimate (its Voronoi share was
+                        # 5 px off in a third of `cross` camera 3's frames).
+                        result[1 - far] = near_window
                     # Less shoe showing than 0.45 of the nearer foot's sole band: most of
                     # the farther shoe is hidden (the nearer leg's shank across its heel
                     # when walking; shares 0.1-0.43 on the studio), and its centroid slides
                     # 3-6 px toward the toe (0.1-1.2 px at shares 0.53-0.73 standing).
                     ambiguous[far] = own[far][2] < far_share * own[1 - far][2]
-                    # Not *apart*: the two feet's pixels touch, so a foot the integration
-                    # node predicts hidden stays flagged occluded (letting the tracker
-                    # overrule it here sent the studio's `cross` hands astray in 3-D).
+                    # Each foot measured on shoe pixels of its own: a predicted occlusion
+                    # is overruled as for two blobs (seed 0's `cross`: 51 feet the
+                    # Z-buffer called hidden; the farther one, if mostly hidden, is
+                    # flagged ambiguous just above). Not after dropping specks: there
+                    # the revealed feet were the truth's hidden ones, p95 5 px.
+                    apart[:] = shoes[0] == "overlap"
     for i, r in enumerate(result):
         if r is not None:
             pos[i], covs[i], areas[i] = r

@@ -193,6 +193,18 @@ class Tracker:
             view after all (the integration node's Z-buffer is conservative: a hand
             hanging beside the torso): it is measured as usual and not flagged occluded
             (0 = never).
+        cover_margin: the covered-head limit is relative to this camera's clear views
+            (added 2026-12-12, late): the median share of non-skin in the head's ellipse
+            over the recent frames where both hands are predicted farther than
+            ``clear_radii`` head radii from the head (the last ``clear_frames`` such
+            frames, at least five), plus this margin; never below ``head_cover``, and not
+            used when that median exceeds ``cover_cap`` (no clear view of the face in this
+            camera). 0 = the fixed ``head_cover`` alone. A subject whose hair or shading
+            leaves 0.25-0.40 of a clear head non-skin in one view (the studio's seed 1)
+            is then not reported covered in every frame there.
+        cover_cap: see ``cover_margin``.
+        clear_radii: see ``cover_margin``.
+        clear_frames: see ``cover_margin``.
     """
 
     def __init__(
@@ -216,6 +228,10 @@ class Tracker:
         torso_lower_from: float = 0.0,
         shoe_split: bool = True,
         reveal_share: float = 0.8,
+        cover_margin: float = 0.12,
+        cover_cap: float = 0.4,
+        clear_radii: float = 4.5,
+        clear_frames: int = 45,
     ) -> None:
         self.skin_model = skin_model
         self.background = background
@@ -235,6 +251,10 @@ class Tracker:
         self.torso_lower_from = torso_lower_from
         self.shoe_split = shoe_split
         self.reveal_share = reveal_share
+        self.cover_margin = cover_margin
+        self.cover_cap = cover_cap
+        self.clear_radii = clear_radii
+        self.clear_frames = max(1, clear_frames)
         self.last_head_cover = 0.0
         self.reset()
 
@@ -246,6 +266,7 @@ class Tracker:
         self._cov = np.full((6, 2, 2), np.nan)
         self._lost = np.full(6, 10**6)
         self._head_radii: list[float] = []
+        self._clear_covers: list[float] = []
         self.last_silhouette: Silhouette | None = None
 
     # -- predictions ----------------------------------------------------------------
@@ -259,8 +280,10 @@ class Tracker:
         skin8: NDArray[np.uint8],
         pred: NDArray[np.float64],
         bbox_roi: tuple[int, int, int, int],
+        sil: NDArray[np.uint8] | None = None,
     ) -> None:
-        """Fill NaN skin predictions (ROI px, in place) from unclaimed skin regions."""
+        """Fill NaN skin predictions (ROI px, in place) from unclaimed skin regions
+        (``sil``: the silhouette ROI, for the body's middle column)."""
         n, _, stats, cents = cv2.connectedComponentsWithStats(skin8, connectivity=8)
         if n <= 1:
             return
@@ -276,7 +299,16 @@ class Tracker:
                 continue  # already someone's blob
             cand.append((float(area), ctr))
         if np.isnan(pred[1]).any() and cand:
-            top = np.array([x + w / 2, y + 0.08 * h])
+            # The body's middle column: the silhouette's median column, not the bounding
+            # box's centre, which an arm held out to one side shifts toward that side
+            # (the studio's `cross` starts with both hands beside the head, the bounding
+            # box 10-15 px off centre, and the nearer hand was taken for the head).
+            mid = x + w / 2
+            if sil is not None:
+                cols = np.count_nonzero(sil, axis=0).cumsum()
+                if cols[-1] > 0:
+                    mid = float(np.searchsorted(cols, 0.5 * cols[-1]))
+            top = np.array([mid, y + 0.08 * h])
             j = int(np.argmin([np.hypot(*(c - top)) for _, c in cand]))
             if cand[j][1][1] < y + 0.4 * h:
                 pred[1] = cand.pop(j)[1]
@@ -359,6 +391,50 @@ class Tracker:
                 mean = 0.5 * (mean + scaled)
         return mean, cov, area
 
+    def _cover_limit(
+        self, covered: float, head: NDArray[np.float64], cov: NDArray[np.float64],
+        pred_roi: NDArray[np.float64],
+    ) -> float:
+        """The covered-head limit for this frame, relative to this camera's clear views.
+
+        How much of a clear head is not skin depends on the view (hair, a shaded rim: 0.07
+        to 0.40 on the studio), so the share is compared with this head's own *clear*
+        frames: those where both hands are predicted more than ``clear_radii`` head radii
+        from the head (an arm across the face puts its hand nearer; 4.5 instead of 6
+        radii revealed no hidden head on the studio's seed 0 and fewer false covers on
+        seed 1, 97.5 -> 97.7 % detected). With at least five of them,
+        the limit is their median plus ``cover_margin``, never below ``head_cover``; a
+        median above ``cover_cap`` is no reference (a view where something is across the
+        face even with the hands away, or the head shows mostly hair), nor are fewer than
+        five clear frames: then the limit is ``head_cover``. ``covered`` is this
+        frame's share, recorded when the frame is clear; ``head`` (ROI px) and ``cov``
+        (px^2) the head's labelled pixels; ``pred_roi`` the predictions (ROI px). The head
+        radius is the median of the recent whole views' (see ``radius_frames``), else this
+        frame's.
+        """
+        if self.cover_margin <= 0:
+            return self.head_cover
+        if self._head_radii:
+            radius = float(np.median(self._head_radii))
+        else:
+            # No whole view of the head yet (flagged covered from the start): the rim of
+            # this frame's labelled head pixels, 2 sigma along their minor axis.
+            a, b, c = float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])
+            lam = 0.5 * (a + c) - math.sqrt(0.25 * (a - c) ** 2 + b * b)
+            radius = 2.0 * math.sqrt(max(lam, 0.0))
+        hands = pred_roi[[2, 3]]
+        if math.isfinite(radius) and radius > 1.0 and np.isfinite(hands).all():
+            gap = float(np.hypot(*(hands - head).T).min())
+            if gap > self.clear_radii * radius:
+                self._clear_covers.append(covered)
+                del self._clear_covers[: -self.clear_frames]
+        if len(self._clear_covers) < 5:
+            return self.head_cover
+        ref = float(np.median(self._clear_covers))
+        if ref > self.cover_cap:
+            return self.head_cover
+        return max(self.head_cover, ref + self.cover_margin)
+
     # -- the per-frame step ---------------------------------------------------------------
     def update(
         self,
@@ -432,7 +508,7 @@ class Tracker:
 
         # Skin blobs: head and hands.
         if np.isnan(pred_roi[list(_SKIN)]).any():
-            self._acquire(skin8, pred_roi, (bx - x0, by - y0, bw, bh))
+            self._acquire(skin8, pred_roi, (bx - x0, by - y0, bw, bh), sil_roi)
         ys, xs = np.nonzero(skin8)
         xy = np.stack([xs, ys], axis=1).astype(np.float64)
         default_r = np.array([0.0, 0.065, 0.035, 0.035]) * bh
@@ -489,7 +565,7 @@ class Tracker:
                 if i == 1 and self.head_cover < 1.0:
                     covered = _covered_fraction(sil_roi, skin8, mu0, cov0)
                     self.last_head_cover = covered
-                    if covered > self.head_cover:
+                    if covered > self._cover_limit(covered, mu0, cov0, pred_roi):
                         ambiguous[1] = True
             positions[i] = mean + origin
             covs[i] = cov

@@ -555,9 +555,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="send buffers of the benchmarked output (credits in flight)")
     ap.add_argument("--repeat", type=int, default=5,
                     help="throughput trials per case; the median is reported (noisy machine)")
-    ap.add_argument("--lat-rounds", type=int, default=3,
-                    help="hop latency: fresh producer processes per size, sizes alternating; "
-                         "the median over rounds is reported")
+    ap.add_argument("--lat-rounds", type=int, default=5,
+                    help="hop latency: fresh producer processes per size, sizes alternating "
+                         "(one process can run a few us slow for its whole life: 14 vs 20-28 us "
+                         "seen at 150 KB); the median over rounds is reported")
     ap.add_argument("--tcp-placement", nargs="+", choices=[*PLACEMENTS, "any"], default=(
                         ["two_cpus", "any"] if "two_cpus" in PLACEMENTS else ["any"]),
                     help="TCP throughput trials, per placement: producer and consumer pinned "

@@ -123,7 +123,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         node = Node(conn, args.pc, secret=secret, run_dir=resolve_run_dir(conn, args.run_dir),
                     mode=None if args.mode is None else args.mode,  # type: ignore[arg-type]
-                    warm_cpus=os.environ.get("RPV_WARM_CPUS", "0") == "1",
                     on_verdict=on_verdict, on_progress=on_progress)
     except (ConfigError, LookupError) as exc:
         print(f"rpv-node: {exc}", file=sys.stderr)

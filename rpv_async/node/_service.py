@@ -55,7 +55,6 @@ from rpv_async.node._task import (
     resolve_task,
 )
 from rpv_async.node._verdict import CpuMeter, NodeCounters, Verdict, percentiles
-from rpv_async.node._warm import start_warmers, stop_warmers
 
 __all__ = ["Node", "NodeResult"]
 
@@ -88,8 +87,6 @@ class Node:
         clock: time source for the sync PC's vertical-sync clock.
         on_verdict: called with every :class:`Verdict` (``--trace``).
         on_progress: called about twice a second with :meth:`snapshot`.
-        warm_cpus: keep this host's CPUs out of deep idle around each FSS
-            (:mod:`rpv_async.node._warm`; ``rpv-node`` turns it on).
     """
 
     START_MARGIN_S = 0.15
@@ -100,7 +97,7 @@ class Node:
     def __init__(self, conn: Connection, pc: int, *, secret: bytes, run_dir: str | None,
                  task: TaskDef | None = None, frames: int | None = None,
                  clock: Clock = monotonic_clock, plan: Plan | None = None,
-                 mode: ErrorMode | None = None, warm_cpus: bool = False,
+                 mode: ErrorMode | None = None,
                  on_verdict: Callable[[Verdict], None] | None = None,
                  on_progress: Callable[[dict[str, Any]], None] | None = None) -> None:
         self.conn = conn
@@ -148,8 +145,6 @@ class Node:
             max_workers=1, thread_name_prefix=f"rpv-user-{pc}")
         self.state: Any = None
         self.inline = False  # decided at start-up (see _inline)
-        self.warm_cpus = warm_cpus
-        self._warmers: list[Any] = []
         self._fss_yield = os.environ.get("RPV_FSS_YIELD", "1") != "0"  # see _fss
         self.cpu = CpuMeter()  # CPU seconds from the epoch to the last verdict
         self.post_result: dict[str, Any] | None = None
@@ -576,12 +571,10 @@ class Node:
                     self._epoch.set_result(epoch)
                     self.epoch = epoch
                     self.cpu.start()
-                    self._start_warmers()
                     tg_clock.append(tg.create_task(self._clock_loop(), name="FSM-clock"))
                 else:
                     self.epoch = await self._race(self._epoch)
                     self.cpu.start()
-                    self._start_warmers()
                     if self.frames and self.counters.due >= self.due_frames:
                         self._finished_frames = True  # rejoined after our last frame
                         self.all_verdicts.set()
@@ -619,7 +612,6 @@ class Node:
             raise NodeFailed(reason, node=self.pc) from exc
         finally:
             self._stopping = True
-            stop_warmers(self._warmers)
             await self.links.close()
             self.executor.shutdown(wait=False, cancel_futures=True)
         cluster = {int(pc): d for pc, d in self._done.items()} if self.me.is_sync else {}
@@ -643,19 +635,6 @@ class Node:
             await task
         self._fatal.result()  # raises NodeFailed
         raise AssertionError("unreachable")
-
-    def _start_warmers(self) -> None:
-        """With ``warm_cpus``, the first node of each host starts that host's CPU warmers
-        (:mod:`rpv_async.node._warm`) on the FSS grid, converted to our clock."""
-        if not self.warm_cpus or self.epoch is None:
-            return
-        host = self.spec.host
-        if self.pc != min(pc for pc, n in self.conn.nodes.items() if n.host == host):
-            return
-        same_host = self.conn.node(self.conn.cluster.sync).host == host
-        epoch = self.epoch - (0.0 if same_host else (self.clock_offset or 0.0))
-        count = self.frames + self.max_lag if self.frames else 0
-        self._warmers = start_warmers(epoch, self.rate, count)
 
     def _inline(self, args: dict[str, Any]) -> bool:
         """Whether ``user`` runs on the loop thread (:attr:`TaskDef.inline`)."""

@@ -12,7 +12,6 @@ connected is gone in every mode.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import os
 import random
 import shutil
@@ -25,7 +24,6 @@ import pytest
 from rpv_async import NodeFailed, wire
 from rpv_async.config import Connection, loads_connection
 from rpv_async.node import Node, TaskDef, invoke, resolve_task
-from rpv_async.node._warm import start_warmers, stop_warmers
 from rpv_async.testing import run_cluster, short_tmpdir
 
 DATA = Path(__file__).parent / "data" / "node"
@@ -224,23 +222,3 @@ async def test_progress_snapshots_wait_for_the_middle_of_a_frame_period() -> Non
             assert 0.0 < delay <= period
     finally:
         node.executor.shutdown()
-
-
-@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux-only")
-def test_cpu_warmers_run_idle_priority_one_per_cpu_and_are_reaped() -> None:
-    # RPV_WARM_CPUS=1 (opt-in): one SCHED_IDLE busy-waiter per CPU around each FSS; none
-    # at 200 fps or more; stop_warmers kills and reaps them (the suite checks for leftovers).
-    assert start_warmers(time.monotonic(), 200.0, 10) == []
-    procs = start_warmers(time.monotonic() + 0.05, 30.0, 0)
-    try:
-        assert len(procs) == len(os.sched_getaffinity(0))
-        deadline = time.monotonic() + 5.0
-        policies: set[int] = set()
-        while time.monotonic() < deadline and policies != {os.SCHED_IDLE}:
-            with contextlib.suppress(OSError):
-                policies = {os.sched_getscheduler(p.pid) for p in procs}
-        assert policies == {os.SCHED_IDLE}
-        assert all(p.poll() is None for p in procs)
-    finally:
-        stop_warmers(procs)
-    assert procs == []

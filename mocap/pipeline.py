@@ -323,7 +323,10 @@ class Integrator:
             # triangulated torso. Fed back, the corrected torso moved the predicted figure's
             # legs (occluders) enough to change the feet's 2-D labelling in the turn: seed 0
             # lost sectors 5-6 (0.74 / 0.84 good), seed 1 unchanged; as output it cannot.
-            points = rigid_torso(points, is_measured, self._head_torso)
+            # The fitted figure's right-to-left shoulder vector says which way is sideways:
+            # a standing torso is on the head-feet line sideways (docs/fusion.md, step 5).
+            side = None if joints is None else joints["left_shoulder"] - joints["right_shoulder"]
+            points = rigid_torso(points, is_measured, self._head_torso, side=side)
         state = self._state
         state.last_measured = np.where(is_measured[:, None], fused.points,
                                        state.last_measured)

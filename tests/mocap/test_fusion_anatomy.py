@@ -57,3 +57,39 @@ def test_limit_drift_clamps_unmeasured_predictions_and_the_floor() -> None:
     assert out[5, 2] == 0.0 and out[4, 2] >= 0.0
     np.testing.assert_array_equal(out[:3], predicted[:3])  # no anchor: only the floor applies
     assert np.isnan(out[3]).all()
+
+
+def test_rigid_torso_puts_the_torso_against_the_head_feet_line() -> None:
+    """Studio truth: the wave (one arm hangs beside the torso, which pulls the silhouette's
+    torso region 30 mm sideways in every frame) and the cross (arms folded in front of the
+    chest pull it 22 mm forward). With the body's right-to-left direction given, a torso
+    measured that far off comes back within 8 mm of the truth (the model's own offsets
+    from the head-feet line: sideways ~0, 27-33 mm behind); without the direction, or with
+    a foot unmeasured, or with the feet one in front of the other (the fitted figure's
+    pan is unreliable then), only the distance rule applies."""
+    from mocap.body import JOINT_NAMES
+    from mocap.studio import Studio
+
+    left, right = JOINT_NAMES.index("left_shoulder"), JOINT_NAMES.index("right_shoulder")
+    measured = np.ones(6, dtype=bool)
+    one_foot = np.array([1, 1, 1, 1, 0, 1], dtype=bool)
+    for motion, frames in (("wave", (0, 20, 45)), ("cross", (0, 30))):
+        studio = Studio(cameras=2, motion=motion, seed=0, frames=60)
+        for frame in frames:
+            truth = studio.ground_truth(frame)
+            side = truth.joints[left] - truth.joints[right]
+            unit = side / np.linalg.norm(side)
+            forward = np.cross(unit, (0.0, 0.0, 1.0))
+            noisy = truth.points.copy()
+            noisy[0] += 0.030 * unit if motion == "wave" else 0.022 * forward
+            out = rigid_torso(noisy, measured, 0.437, side=side)
+            assert np.linalg.norm(out[0] - truth.points[0]) < 0.008, (motion, frame)
+            np.testing.assert_array_equal(out[1:], noisy[1:])
+            for kept, direction in ((measured, None), (one_foot, side)):
+                plain = rigid_torso(noisy, kept, 0.437, side=direction)
+                assert np.linalg.norm(plain[0] - truth.points[0]) > 0.018
+            # The feet one behind the other (as in a stride): gated off.
+            stride = noisy.copy()
+            stride[4, :2] = stride[5, :2] + 0.3 * forward[:2]
+            plain = rigid_torso(stride, measured, 0.437, side=side)
+            assert np.linalg.norm(plain[0] - truth.points[0]) > 0.018

@@ -127,10 +127,17 @@ def test_the_reported_torso_keeps_the_models_distance_from_the_head() -> None:
     d = model.torso_upper + 0.5 * model.head_length  # 0.3995 m
     cams = ring()
     group = CameraGroup(cams)
-    X = standing(0.0)
-    X[0] = X[1] - (0.0, 0.0, d)
+    X = standing(0.0)  # facing +X
+    # The truth as the body model has it (see rigid_torso): the torso centroid 30 mm behind
+    # the line from the head centre to the feet's midpoint, at distance d from the head.
+    line = 0.5 * (X[4] + X[5]) - X[1]
+    line /= np.linalg.norm(line)
+    forward = np.array([line[2], 0.0, -line[0]])
+    forward *= np.sign(forward[0]) / np.linalg.norm(forward)
+    X[0] = X[1] + math.sqrt(d * d - 0.03**2) * line - 0.03 * forward
     lifted = X.copy()
-    lifted[0, 2] += 0.025  # the 2-D torso region sits high in every view: 25 mm up
+    # The 2-D torso region sits high in every view: 25 mm up the axis, toward the head.
+    lifted[0] += 0.025 * (X[1] - X[0]) / d
     uv = group.project(lifted)
     on = Integrator(cams, fps=30.0, model=model, filter=PassThrough())
     off = Integrator(cams, fps=30.0, model=model, filter=PassThrough(), torso_from_head=False)

@@ -43,7 +43,7 @@ __all__ = ["ChannelLinks"]
 
 log = logging.getLogger(__name__)
 
-MessageHandler = Callable[[int, "wire.Fss | wire.AsyncMessage | wire.Control"], None]
+MessageHandler = Callable[[int, "wire.AsyncMessage | wire.Control"], None]
 
 
 class _Port:
@@ -138,14 +138,13 @@ class ChannelLinks:
     def __init__(self, conn: Connection, plan: Plan, pc: int, secret: bytes, run_dir: str | None,
                  *, on_message: MessageHandler, on_frame: Callable[[str, ReceivedFrame], None],
                  on_lost: Callable[[int, str], None],
-                 on_fss: Callable[[int, int, float], None] | None = None) -> None:
+                 on_fss: Callable[[int, int, float], None]) -> None:
         self.conn = conn
         self.plan = plan
         self.pc = pc
         self.run_dir = run_dir
         self.on_message = on_message
-        self.on_fss: Callable[[int, int, float], None] = on_fss or (
-            lambda pc, t, due: on_message(pc, wire.Fss(t, due)))
+        self.on_fss = on_fss
         self.on_frame = on_frame
         self.on_lost = on_lost
         self.node = conn.node(pc)

@@ -130,7 +130,6 @@ class Node:
         # FSM -> DPM
         self.fss_queue: asyncio.Queue[tuple[int, float, float]] = asyncio.Queue()
         self.last_fss = -1
-        self.fss_received = 0  # FSS ticks this node saw (emitted, on the sync PC)
         self.last_fss_at: float | None = None  # when FSS ``last_fss`` arrived (monotonic s)
         # control state
         self._ready: set[int] = set()
@@ -155,7 +154,7 @@ class Node:
         self._fps_mark = (time.monotonic(), 0)
         self.stale = 0
         self.async_delays: list[float] = []
-        self.fss_late: list[float] = []  # FSS arrival (or emission) minus its due time, s
+        self.fss_late: list[float] = []  # per FSS tick seen: arrival (emission) minus due, s
         # Estimated (sync PC's clock - ours) and the round trip it was measured over, s.
         self.clock_offset: float | None = 0.0 if self.me.is_sync else None
         self.clock_rtt: float | None = None
@@ -236,7 +235,6 @@ class Node:
             # loads, no loss seen. ``$RPV_FSS_YIELD=0`` turns it off.
             os.sched_yield()
         self.peer_loss.on_fss(t)
-        self.fss_received += 1
         self.last_fss_at = now
         self.fss_late.append(now - due)
         self.dpm.on_fss(t, due, now)
@@ -303,10 +301,7 @@ class Node:
         if pc in self.me.fss_from or self.peer_loss.accepts_fss_from(pc):
             self._fss(t, due)
 
-    def _on_message(self, pc: int, ev: wire.Fss | wire.AsyncMessage | wire.Control) -> None:
-        if isinstance(ev, wire.Fss):
-            self._on_fss(pc, ev.t, ev.due)
-            return
+    def _on_message(self, pc: int, ev: wire.AsyncMessage | wire.Control) -> None:
         if isinstance(ev, wire.AsyncMessage):
             value = AsyncValue(decode_value(ev.value), ev.ts, pc)
             self.async_delays.append(time.monotonic() - ev.ts)
@@ -467,15 +462,15 @@ class Node:
             s["clock_offset_ms"] = round(self.clock_offset * 1000, 4)
             if self.clock_rtt is not None:
                 s["clock_rtt_ms"] = round(self.clock_rtt * 1000, 4)
-        if self.fss_received:
-            s["fss_received"] = self.fss_received
+        if self.fss_late:
+            s["fss_received"] = len(self.fss_late)
             s["fss_arrival_late_ms"] = percentiles(self.fss_late)
         if self.async_delays:
             s["async_received"] = len(self.async_delays)
             s["async_delay_ms"] = percentiles(self.async_delays)
         if self.post_result:
             s["post"] = self.post_result
-        cpu = self.cpu.summary(max(self.counters.due, self.fss_received, 1))
+        cpu = self.cpu.summary(max(self.counters.due, len(self.fss_late), 1))
         if cpu is not None:
             s["cpu"] = {**cpu, "inline_user": self.inline}
         loss = self.peer_loss.summary()

@@ -20,6 +20,16 @@ if Studio is None:  # pragma: no cover - studio still being built
     pytest.skip("mocap.studio.Studio not available", allow_module_level=True)
 
 
+def _feet_crop(bg: BackgroundModel, view: Any, truth_uv: Any) -> tuple[Any, Any, Any, float]:
+    """The person's box of ``view`` as the tracker's feet rule gets it: the silhouette
+    mask, the colour image, the feet's true points (crop pixels) and the box height."""
+    sil = bg.subtract(view.bgr)
+    assert sil.bbox is not None
+    x, y, w, h = sil.bbox
+    return (sil.mask[y : y + h, x : x + w], view.bgr[y : y + h, x : x + w],
+            np.asarray(truth_uv)[4:] - (x, y), float(h))
+
+
 @pytest.fixture(scope="module")
 def studio() -> Any:
     return Studio(cameras=6, motion="walk", seed=1, frames=30)
@@ -105,14 +115,9 @@ def test_foot_behind_the_other_measured_from_the_shoes() -> None:
             view = st.render(c, f)
             gt = st.ground_truth(f)
             assert gt.visible[c, 4:].all()
-            sil = bg.subtract(view.bgr)
-            assert sil.bbox is not None
-            x, y, w, h = sil.bbox
-            mask = sil.mask[y : y + h, x : x + w]
-            colour = view.bgr[y : y + h, x : x + w]
-            truth = gt.uv[c, 4:] - (x, y)
+            mask, colour, truth, h = _feet_crop(bg, view, gt.uv[c])
             pred = truth + rng.uniform(-2.0, 2.0, truth.shape)
-            pos, _, _, doubt, apart = feet_detail(mask, pred, float(h), bgr=colour)
+            pos, _, _, doubt, apart = feet_detail(mask, pred, h, bgr=colour)
             assert not doubt.any()
             # Each on shoe pixels of its own: the tracker overrules a predicted occlusion.
             assert apart.all()
@@ -120,7 +125,7 @@ def test_foot_behind_the_other_measured_from_the_shoes() -> None:
             e = np.linalg.norm(pos - truth, axis=1)
             far_err.append(e[far])
             near_err.append(e[1 - far])
-            _, _, _, doubt0 = feet_with_doubt(mask, pred, float(h))
+            _, _, _, doubt0 = feet_with_doubt(mask, pred, h)
             flagged_without += int(doubt0[far])
     # Measured on the studio: farther 0.1-1.1 px, nearer 0.2-1.8 px (integrator loop).
     assert max(far_err) <= 1.5, far_err
@@ -170,16 +175,12 @@ def test_foot_behind_the_other_with_shoes_apart_keeps_the_window_estimate() -> N
         view = st.render(c, f)
         gt = st.ground_truth(f)
         assert gt.visible[c, 4:].all()
-        sil = bg.subtract(view.bgr)
-        assert sil.bbox is not None
-        x, y, w, h = sil.bbox
-        mask = sil.mask[y : y + h, x : x + w]
-        truth = gt.uv[c, 4:] - (x, y)
+        mask, colour, truth, h = _feet_crop(bg, view, gt.uv[c])
         pred = truth + rng.uniform(-2.0, 2.0, truth.shape)
         far = int(np.argmin(truth[:, 1]))
-        _, _, _, doubt0 = feet_with_doubt(mask, pred, float(h))
+        _, _, _, doubt0 = feet_with_doubt(mask, pred, h)
         assert doubt0[far]  # without colour: one behind the other, flagged
-        pos, _, _, doubt = feet_with_doubt(mask, pred, float(h), bgr=view.bgr[y : y + h, x : x + w])
+        pos, _, _, doubt = feet_with_doubt(mask, pred, h, bgr=colour)
         assert not doubt.any()
         errs.append(float(np.linalg.norm(pos[far] - truth[far])))
     assert np.median(errs) <= 2.5 and max(errs) <= 3.5, errs
@@ -189,14 +190,10 @@ def test_foot_behind_the_other_with_shoes_apart_keeps_the_window_estimate() -> N
     for f in (31, 32, 33):
         view = st.render(c, f)
         gt = st.ground_truth(f)
-        sil = bg.subtract(view.bgr)
-        assert sil.bbox is not None
-        x, y, w, h = sil.bbox
-        truth = gt.uv[c, 4:] - (x, y)
+        mask, colour, truth, h = _feet_crop(bg, view, gt.uv[c])
         pred = truth + rng.uniform(-2.0, 2.0, truth.shape)
         far = int(np.argmin(truth[:, 1]))
-        pos, _, _, doubt = feet_with_doubt(sil.mask[y : y + h, x : x + w], pred, float(h),
-                                           bgr=view.bgr[y : y + h, x : x + w])
+        pos, _, _, doubt = feet_with_doubt(mask, pred, h, bgr=colour)
         assert doubt[far] and not doubt[1 - far]
         assert np.linalg.norm(pos[1 - far] - truth[1 - far]) <= 3.0
 
@@ -269,12 +266,8 @@ def test_feet_split_by_shoes_despite_specks_are_measured(studio: Any) -> None:
         bg = BackgroundModel(studio.background(c))
         view = studio.render(c, f)
         gt = studio.ground_truth(f)
-        sil = bg.subtract(view.bgr)
-        assert sil.bbox is not None
-        x, y, w, h = sil.bbox
-        truth = gt.uv[c, 4:] - (x, y)
-        pos, _, _, doubt, apart = feet_detail(sil.mask[y : y + h, x : x + w], truth, float(h),
-                                              bgr=view.bgr[y : y + h, x : x + w])
+        mask, colour, truth, h = _feet_crop(bg, view, gt.uv[c])
+        pos, _, _, doubt, apart = feet_detail(mask, truth, h, bgr=colour)
         far = int(np.argmin(truth[:, 1]))
         err = np.linalg.norm(pos - truth, axis=1)
         assert not apart.any()
@@ -330,8 +323,6 @@ def test_feet_side_by_side_in_one_blob_overrule_a_predicted_occlusion(
     # The window split alone (no colour image) marks them apart too: the rule is the
     # side-by-side geometry, not the shoes.
     view, gt = studio.render(c, 10), studio.ground_truth(10)
-    sil = BackgroundModel(studio.background(c)).subtract(view.bgr)
-    assert sil.bbox is not None
-    x, y, w, h = sil.bbox
-    *_, apart = feet_detail(sil.mask[y : y + h, x : x + w], gt.uv[c, 4:] - (x, y), float(h))
+    mask, _, truth, h = _feet_crop(BackgroundModel(studio.background(c)), view, gt.uv[c])
+    *_, apart = feet_detail(mask, truth, h)
     assert apart.all()

@@ -273,18 +273,18 @@ class Integrator:
         ok = np.logical_and(ok, here[:, None])
         prior = self._state.predicted
         pair = self._choose_pair(prior, here)
-        fused = fuse_points(
-            self.cameras,
-            obs,
-            ok,
-            pair=pair,
-            predicted=prior if np.isfinite(prior).any() else None,
-            mode=self.mode,
-            max_reprojection_px=self.max_reprojection_px,
-            max_ray_gap=self.max_ray_gap,
-            doubtful=None if (doubtful is None or not self.doubtful_views)
-            else np.logical_and(doubtful, here[:, None]),
-        )
+        doubt = None if (doubtful is None or not self.doubtful_views) \
+            else np.logical_and(doubtful, here[:, None])
+
+        def fuse(points: NDArray[np.float64], usable: NDArray[np.bool_],
+                 doubtful_views: NDArray[np.bool_] | None, **extra: Any) -> Any:
+            return fuse_points(
+                self.cameras, points, usable, pair=pair,
+                predicted=prior if np.isfinite(prior).any() else None, mode=self.mode,
+                max_reprojection_px=self.max_reprojection_px, max_ray_gap=self.max_ray_gap,
+                doubtful=doubtful_views, **extra)
+
+        fused = fuse(obs, ok, doubt)
         if self.foot_model:
             offsets = self._foot_offsets(fused, prior)
             if offsets is not None:
@@ -294,21 +294,8 @@ class Integrator:
                 # only the feet's labels: wave and reach feet swapped, ~190 mm). The hands
                 # keep the first pass's labels (half the cost of relabelling).
                 hands = fused.swapped[:, 0]
-                moved, ok2, doubt2 = feet_moved(
-                    obs, ok, None if (doubtful is None or not self.doubtful_views)
-                    else np.logical_and(doubtful, here[:, None]), offsets, hands)
-                again = fuse_points(
-                    self.cameras,
-                    moved,
-                    ok2,
-                    pair=pair,
-                    predicted=prior if np.isfinite(prior).any() else None,
-                    mode=self.mode,
-                    max_reprojection_px=self.max_reprojection_px,
-                    max_ray_gap=self.max_ray_gap,
-                    doubtful=doubt2,
-                    relabel=(1,),
-                )
+                moved, ok2, doubt2 = feet_moved(obs, ok, doubt, offsets, hands)
+                again = fuse(moved, ok2, doubt2, relabel=(1,))
                 swapped = again.swapped.copy()
                 swapped[:, 0] = hands
                 fused = dataclasses.replace(again, swapped=swapped)

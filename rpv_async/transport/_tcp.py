@@ -26,9 +26,6 @@ log = logging.getLogger(__name__)
 #: 150-300 KB frames it costs throughput (the consumer's copy no longer overlaps the
 #: producer's); at ~600 KB it is even.
 LOWAT_MIN = 512 * 1024
-#: Stop reading for the rest of the loop iteration after a payload that took several reads
-#: (see ``_Protocol.buffer_updated``).
-YIELD_AFTER_PAYLOAD = True
 
 
 def _not_started(*_: object) -> Any:
@@ -99,7 +96,7 @@ class _Protocol(asyncio.BufferedProtocol):
             owner._set_rcvlowat(want)
         if pending:
             self._in_payload = True
-        elif self._in_payload and YIELD_AFTER_PAYLOAD:
+        elif self._in_payload:
             # A payload that took more than one read just completed. Stop reading until
             # the next loop iteration, so the consumer runs (and its credit leaves) before
             # we copy the next frame, instead of after a burst of them: with a few credits

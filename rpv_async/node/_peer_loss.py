@@ -136,7 +136,7 @@ class PeerLoss:
         if self.gone(pc):
             return True  # its other links closing
         node = self.node
-        decided = int(getattr(node.dpm, "decided", -1))
+        decided = node.dpm.decided
         since = max(decided + 1, 0)
         lp = LostPeer(pc, why, since, time.monotonic(), skip=skip)
         self.current[pc] = lp
@@ -145,7 +145,7 @@ class PeerLoss:
         # Frames already due but not yet decided: stop waiting for pc's part now.
         for f in range(since, node.last_fss - node.me.lag + 1):
             self.mark(f)
-        node.arrived.set()
+        node.dpm.wake()
         if node.me.is_sync:
             self._update_fss_routes()
         reconnect = getattr(node.links, "reconnect", None)
@@ -214,10 +214,10 @@ class PeerLoss:
         # Frames from its return on that were marked already: judge them afresh.
         node = self.node
         for name in self._inputs:
-            marked = [f for f, why in node.skipped[name].items()
-                      if why == lp.skip and f >= lp.back_from]
+            skipped = node.book.skipped[name]
+            marked = [f for f, why in skipped.items() if why == lp.skip and f >= lp.back_from]
             for f in marked:
-                del node.skipped[name][f]
+                del skipped[f]
             for f in marked:
                 self.mark(f)
         if node.me.is_sync:
@@ -236,18 +236,18 @@ class PeerLoss:
             return
         without: set[int] = set()
         for name, sources in self._inputs.items():
-            expected = [s for s in sources if node.source_expected(s.pc, frame)]
+            expected = [s for s in sources if node.due.produces(s.pc, frame)]
             gone = [s for s in expected if self.gone_at(s.pc, frame)]
             if not gone:
                 continue
-            have = {rf.source for rf in node.store[name].get(frame, [])}
+            have = {rf.source for rf in node.book.store[name].get(frame, [])}
             without.update(s.pc for s in gone if s not in have)  # (sent before it died?)
             need = len(expected)
             if self._uses_minimum:
                 need = min(need, int(node.spec.min_sources or need))
             if len(expected) - len(gone) < need:
                 skip = self.current[gone[0].pc].skip
-                node.skipped[name].setdefault(frame, skip)
+                node.book.skipped[name].setdefault(frame, skip)
                 if skip != LOST:  # a stalled peer's: the verdict says peer_stalled
                     node.liveness.stall_frames.add(frame)
         for pc in without:  # once per frame, however many of our inputs it feeds

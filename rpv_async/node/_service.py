@@ -43,13 +43,17 @@ from rpv_async import wire
 from rpv_async._exceptions import NodeFailed, RpvError, TaskError
 from rpv_async.clock import Clock, MonotonicClock, VsyncClock, monotonic_clock
 from rpv_async.config import Connection, ErrorMode, Plan, build_plan
+from rpv_async.node._book import DueFrames, FrameBook
 from rpv_async.node._chlinks import ChannelLinks
-from rpv_async.node._links import ReceivedFrame
+from rpv_async.node._dpm import DpmDriver
 from rpv_async.node._liveness import PEER_STALLED, Liveness
 from rpv_async.node._peer_loss import PeerLoss
+from rpv_async.node._policy import PolicySettings, make_policy
 from rpv_async.node._task import (
     AsyncInputs,
     AsyncValue,
+    Inputs,
+    Outputs,
     TaskDef,
     check_args,
     decode_value,
@@ -105,13 +109,11 @@ class Node:
         self.conn = conn
         self.pc = pc
         self.plan = plan or build_plan(conn)
-        self._residues: dict[int, tuple[tuple[tuple[int, int | None], ...], ...]] = {}
         self.me = self.plan.node(pc)
         self.spec = conn.node(pc)
         self.mode = mode or self.me.error_mode
         # Losses of optional peers (killed camera nodes): degrade instead of failing.
         self.peer_loss = PeerLoss(self)
-        self.join_frame = 0  # first due frame; later for a restarted node that rejoins
         self.task = self.peer_loss.wrap(task or resolve_task(self.spec.keyword))
         self.frames = conn.cluster.frames if frames is None else frames
         self.rate = conn.cluster.frame_rate
@@ -120,17 +122,15 @@ class Node:
         self.on_verdict = on_verdict
         self.on_progress = on_progress
         self.counters = NodeCounters(pc)
+        # A pure sync PC emits the FSS and is due no frame.
+        idle = self.me.is_sync and self.task.user is None and not self.spec.outputs
+        self.due = DueFrames(self.plan, pc, frames=self.frames, idle=idle)
+        self.book = FrameBook(self.spec, self.due)  # DRM: frames received, frames skipped
         self.links = ChannelLinks(
             conn, self.plan, pc, secret, run_dir, on_message=self._on_message,
             on_frame=self._on_frame, on_lost=self._on_lost, on_fss=self._on_fss)
-        # DRM state: input name -> frame number -> received frames (one per source).
-        self.store: dict[str, dict[int, list[ReceivedFrame]]] = {n: {} for n in self.spec.inputs}
-        self.skipped: dict[str, dict[int, str]] = {n: {} for n in self.spec.inputs}
-        self.arrived = asyncio.Event()
         self.async_values: dict[str, deque[AsyncValue]] = {
             n: deque(maxlen=a.num) for n, a in self.spec.async_inputs.items()}
-        # FSM -> DPM
-        self.fss_queue: asyncio.Queue[tuple[int, float, float]] = asyncio.Queue()
         self.last_fss = -1
         self.last_fss_at: float | None = None  # when FSS ``last_fss`` arrived (monotonic s)
         # control state
@@ -150,11 +150,9 @@ class Node:
         self.cpu = CpuMeter()  # CPU seconds from the epoch to the last verdict
         self.post_result: dict[str, Any] | None = None
         self.vsync: VsyncClock | None = None
-        self.due_frames = self._count_due()
-        self._processes = not (self.me.is_sync and self.task.user is None
-                               and not self.spec.outputs)
+        self.due_frames = self.due.count()
+        self._processes = not idle
         self._fps_mark = (time.monotonic(), 0)
-        self.stale = 0
         self.async_delays: list[float] = []
         self.fss_late: list[float] = []  # per FSS tick seen: arrival (emission) minus due, s
         # Estimated (sync PC's clock - ours) and the round trip it was measured over, s.
@@ -163,9 +161,13 @@ class Node:
         self.epoch: float | None = None
         self._stop_requested = asyncio.Event()
         self.finished_at: float | None = None
-        from rpv_async.node._modes import make_processor  # the DPM policies
-
-        self.dpm = make_processor(self)
+        # DPM and DSM: the frame policy decides, the driver carries it out (_policy, _dpm).
+        policy = make_policy(self.mode, PolicySettings.of(self.me, self.spec, self.period),
+                             self.book)
+        self.dpm = DpmDriver(policy, self.book, self.links.outputs, self, pc=pc,
+                             spec=self.spec, period=self.period, executor=self.executor,
+                             clock=clock)
+        self.links.on_frame = self.dpm.on_frame  # the DRM files frames straight to the DPM
         # Frozen peers (no FSS, data or heartbeat for N frame times): _liveness.
         self.liveness = Liveness(self)
         self._judged: set[int] = set()  # frames with a verdict (recent ones; see verdict)
@@ -175,44 +177,6 @@ class Node:
     @property
     def max_lag(self) -> int:
         return max(n.lag + int(n.overlap) for n in self.plan.nodes.values())
-
-    def is_due(self, frame: int) -> bool:
-        """Whether this node processes ``frame``: every sync input has a source that sends
-        it (a round-robin worker gets every k-th frame; its merger gets them all)."""
-        if frame < self.join_frame or (self.frames and frame >= self.frames):
-            return False
-        if self.me.is_sync and self.task.user is None and not self.spec.outputs:
-            return False  # a pure sync PC emits the FSS and is due no frames
-        return self.produces(self.pc, frame)
-
-    def produces(self, pc: int, frame: int) -> bool:
-        """Whether node ``pc`` is due ``frame`` (judged from the plan's edge residues)."""
-        rules = self._residues.get(pc)
-        if rules is None:
-            rules = self._residues[pc] = self._residue_rules(pc)
-        # Every input needs one edge that carries the frame (an empty input list: due).
-        return all(any(m <= 1 or r is None or frame % m == r for m, r in edges)
-                   for edges in rules)
-
-    def _residue_rules(self, pc: int) -> tuple[tuple[tuple[int, int | None], ...], ...]:
-        """Per sync input of ``pc``, its edges' ``(modulus, residue)``. The plan is fixed for
-        the node's life and ``produces`` runs several times per frame, so the plan's edges are
-        walked once (measured 1.15 -> 0.84 us per call; small, but on every frame)."""
-        by_input: dict[str, list[tuple[int, int | None]]] = {}
-        for edge in self.plan.edges_into(pc, is_async=False):
-            by_input.setdefault(edge.input, []).append((edge.modulus, edge.residue))
-        return tuple(tuple(v) for v in by_input.values())
-
-    def _count_due(self) -> int:
-        if self.me.is_sync and self.task.user is None and not self.spec.outputs:
-            return 0
-        if not self.frames:
-            return 0
-        return sum(1 for f in range(self.frames) if self.is_due(f))
-
-    def source_expected(self, pc: int, frame: int) -> bool:
-        """Whether producer ``pc`` will ever send ``frame`` (it may be a round-robin worker)."""
-        return self.produces(pc, frame)
 
     # -- FSM ----------------------------------------------------------------------------
     def _fss(self, t: int, due: float) -> None:
@@ -243,19 +207,16 @@ class Node:
         self.peer_loss.on_fss(t)
         self.last_fss_at = now
         self.fss_late.append(now - due)
-        self.dpm.on_fss(t, due, now)
+        self.dpm.send_point(t)
         if not self._processes:  # a pure sync PC is due no frame: no DPM wake-up per FSS
             return
-        if (self.dpm.ticks_on_fss and self.fss_queue.empty() and self._epoch is not None
-                and self._epoch.done()):
-            # (Not before the epoch: a restarted node learns its join frame from it. FSS
-            # queued before then are the DPM loop's, in order, before any ticked here.)
-            try:  # this runs in a link callback, which would only log the exception
-                self.dpm.tick(t, due, now)
-            except Exception as exc:
-                self._fail(_reason(exc))
-            return
-        self.fss_queue.put_nowait((t, due, now))
+        # (An inline source's turn runs here, but not before the epoch: a restarted node
+        # learns its join frame from it.)
+        started = self._epoch is not None and self._epoch.done()
+        try:  # this runs in a link callback, which would only log the exception
+            self.dpm.turn(t, due, now, started=started)
+        except Exception as exc:
+            self._fail(_reason(exc))
 
     async def _clock_loop(self) -> None:
         """Sync PC only: emit FSS 0.. on the vertical-sync clock from the epoch."""
@@ -275,30 +236,8 @@ class Node:
         log.info("fss.ended pc=%d ticks=%s", self.pc, count)
 
     # -- DRM ----------------------------------------------------------------------------
-    def _on_frame(self, input_name: str, frame: ReceivedFrame) -> None:
-        if self.dpm.is_stale(input_name, frame.meta.frame):
-            # A frame that arrived after its verdict: counted, never a second verdict.
-            self.stale += 1
-            frame.release()
-            return
-        self.store[input_name].setdefault(frame.meta.frame, []).append(frame)
-        if self.dpm.waits_for_arrivals():  # else no task wakes for nothing, every frame
-            self.arrived.set()
-
-    def release_below(self, input_name: str, frame: int, in_use: dict[int, ReceivedFrame],
-                      deferred: dict[int, ReceivedFrame]) -> None:
-        """Release every stored frame of ``input_name`` older than ``frame``; frames a
-        running ``user`` call still reads (``in_use``) move to ``deferred`` instead."""
-        frames = self.store[input_name]
-        for f in [f for f in frames if f < frame]:
-            for rf in frames.pop(f):
-                if id(rf) in in_use:
-                    deferred[id(rf)] = rf
-                else:
-                    rf.release()
-        skipped = self.skipped[input_name]
-        for f in [f for f in skipped if f < frame]:
-            del skipped[f]
+    def _on_frame(self, input_name: str, frame: Any) -> None:
+        self.dpm.on_frame(input_name, frame)  # (replaced by dpm.on_frame once it exists)
 
     # -- control messages ---------------------------------------------------------------
     def _on_fss(self, pc: int, t: int, due: float) -> None:
@@ -331,17 +270,17 @@ class Node:
         elif kind == "epoch":
             if self._epoch is not None and not self._epoch.done():
                 if "join_fss" in data:  # we restarted: due from the join FSS's frame on
-                    self.join_frame = max(0, int(data["join_fss"]) - self.me.lag)
-                    self.due_frames = self._count_due()
-                    log.warning("node.rejoining pc=%d frame=%d", self.pc, self.join_frame)
+                    self.due.join_frame = max(0, int(data["join_fss"]) - self.me.lag)
+                    self.due_frames = self.due.count()
+                    log.warning("node.rejoining pc=%d frame=%d", self.pc, self.due.join_frame)
                 self._epoch.set_result(float(data["epoch"]))
         elif kind == "rejoined":
             self.peer_loss.on_rejoined(int(data["pc"]), int(data["frame"]))
         elif kind == "skip":
             for name, ispec in self.spec.inputs.items():
                 if any(s.pc == pc and s.output == data["output"] for s in ispec.sources):
-                    self.skipped[name][int(data["frame"])] = str(data.get("reason", "upstream"))
-                    self.arrived.set()
+                    self.book.skip(name, int(data["frame"]), str(data.get("reason", "upstream")))
+                    self.dpm.wake()
         elif kind == "done":
             self._done[pc] = data
             self._check_done()
@@ -378,10 +317,10 @@ class Node:
         now = time.monotonic()
         lag, period = self.me.lag, self.period
         last = self.frames if self.frames else max(0, int((now - self.epoch) / period) - lag + 1)
-        first = max(self.join_frame, min(self._judged, default=0))
+        first = max(self.due.join_frame, min(self._judged, default=0))
         judged = self._judged
         for f in range(first, last):
-            if f in judged or not self.is_due(f):
+            if f in judged or not self.due.is_due(f):
                 continue
             due_at = self.epoch + (f + lag) * period
             stalled = self._stall_since is not None and self._stall_since <= due_at <= now
@@ -490,7 +429,7 @@ class Node:
     def summary(self) -> dict[str, Any]:
         s: dict[str, Any] = {"pc": self.pc, "keyword": self.spec.keyword,
                              "error_mode": str(self.mode), "lag": self.me.lag,
-                             **self.counters.summary(), "stale_frames": self.stale,
+                             **self.counters.summary(), "stale_frames": self.dpm.stale,
                              "links": self.links.statistics()}
         if self.me.is_sync and self.epoch is not None and self.finished_at is not None:
             s["run_s"] = round(self.finished_at - self.epoch, 4)
@@ -522,7 +461,8 @@ class Node:
 
     def statistics(self) -> dict[str, Any]:
         """Counters by reason, queue depths and link statistics (see :meth:`summary`)."""
-        return {**self.summary(), "fss_queue": self.fss_queue.qsize()}
+        return {**self.summary(),
+                "fss_queue": self.dpm.fss_queue.qsize() + self.dpm.policy.backlog()}
 
     PROGRESS_S = 0.5  # seconds between progress snapshots
 
@@ -588,6 +528,7 @@ class Node:
                         "_frame_rate": self.rate, "_node": self}
                 args = check_args(self.task, args, pc=self.pc)
                 self.inline = self._inline(args)
+                self.dpm.set_inline(self.inline)
                 if self.task.pre is not None:
                     self.state = await self._race(self.run_in_worker(self._call, "pre",
                                                                     self.task.pre, args))
@@ -686,6 +627,13 @@ class Node:
             return False
         inline = self.task.inline
         return bool(inline(args)) if callable(inline) else bool(inline)
+
+    def call_user(self, inputs: Inputs, outputs: Outputs) -> None:
+        """Run the task's ``user`` on one frame (worker or loop thread; DriverHost)."""
+        user = self.task.user
+        if user is not None:
+            self._call("user", user, inputs, outputs, self.async_snapshot(), self.state,
+                       frame=inputs.frame)
 
     def _warm_up(self) -> None:
         """Before the epoch: start the worker thread and fault in every send buffer's pages,

@@ -195,11 +195,11 @@ async def test_due_frames_follow_round_robin_residues() -> None:
                 for e in node.plan.edges_into(pc, is_async=False):
                     gets = e.modulus <= 1 or e.residue is None or f % e.modulus == e.residue
                     by_input[e.input] = by_input.get(e.input, False) or gets
-                assert node.produces(pc, f) == all(by_input.values()), (pc, f)
+                assert node.due.produces(pc, f) == all(by_input.values()), (pc, f)
         # Frame t goes to worker 2 + (t mod 2) (temporal.yaml): exactly alternate frames.
-        assert [f for f in range(6) if node.produces(2, f)] == [0, 2, 4]
-        assert [f for f in range(6) if node.produces(3, f)] == [1, 3, 5]
-        assert all(node.produces(4, f) for f in range(6))
+        assert [f for f in range(6) if node.due.produces(2, f)] == [0, 2, 4]
+        assert [f for f in range(6) if node.due.produces(3, f)] == [1, 3, 5]
+        assert all(node.due.produces(4, f) for f in range(6))
         assert node.due_frames == 40
     finally:
         node.executor.shutdown()

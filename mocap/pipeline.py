@@ -53,6 +53,9 @@ from mocap.fusion import (
     select_pair,
 )
 from mocap.geometry import CameraGroup
+from mocap.layout import LEFT_FOOT as _LEFT_FOOT
+from mocap.layout import N_POINTS
+from mocap.layout import RIGHT_FOOT as _RIGHT_FOOT
 
 __all__ = [
     "LEARNED_DETECTOR",
@@ -65,8 +68,6 @@ __all__ = [
     "observation_arrays",
 ]
 
-N_POINTS = 6
-_LEFT_FOOT, _RIGHT_FOOT = 4, 5
 _FEET_HISTORY = 8  # predicted_views() feet kept for the foot model (Integrator._feet_used)
 
 #: :class:`Integrator` options for a learned 2-D stage (``detector: keypoints``): views

@@ -21,6 +21,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from mocap.layout import N_POINTS
+
 from ._model import BodyModel
 
 __all__ = ["CalibrationReport", "calibrate_model"]
@@ -49,8 +51,9 @@ def calibrate_model(
     should contain). Returns the model and what was measured. Raises ``ValueError`` when
     the head-torso distance is seen in fewer than ``min_frames`` frames."""
     pts = np.asarray(points, dtype=np.float64)
-    if pts.ndim != 3 or pts.shape[1:] != (6, 3):
-        raise ValueError(f"points: expected shape (N, 6, 3) in POINT_NAMES order, got {pts.shape}")
+    if pts.ndim != 3 or pts.shape[1:] != (N_POINTS, 3):
+        raise ValueError(
+            f"points: expected shape (N, {N_POINTS}, 3) in POINT_NAMES order, got {pts.shape}")
 
     def distances(a: int, b: int) -> Array:
         d = np.linalg.norm(pts[:, a] - pts[:, b], axis=1)

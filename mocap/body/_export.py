@@ -192,7 +192,8 @@ def write_bvh(
 def _as_points(points: Array) -> Array:
     arr = np.asarray(points, dtype=np.float64)
     if arr.ndim != 3 or arr.shape[1:] != (len(POINT_NAMES), 3):
-        raise ValueError(f"points: expected shape (N, 6, 3) in POINT_NAMES order, got {arr.shape}")
+        raise ValueError(f"points: expected shape (N, {len(POINT_NAMES)}, 3) in POINT_NAMES "
+                         f"order, got {arr.shape}")
     return arr
 
 

@@ -33,6 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from mocap.layout import N_POINTS
+
 __all__ = ["FilterOutput", "LagReport", "PointFilter", "measure_lag"]
 
 Array = NDArray[np.float64]
@@ -70,7 +72,7 @@ class PointFilter:
         meas_std: float = 0.01,
         max_missing: int = 15,
         gate: float | None = None,
-        n_points: int = 6,
+        n_points: int = N_POINTS,
         max_speed: float = 6.0,
         max_innovation: float | None = 0.25,
         max_accel: float = 30.0,

@@ -199,7 +199,8 @@ def solve_ik(
     """
     pts = np.asarray(points, dtype=np.float64)
     if pts.shape != (len(POINT_NAMES), 3):
-        raise ValueError(f"points: expected shape (6, 3) in POINT_NAMES order, got {pts.shape}")
+        raise ValueError(f"points: expected shape ({len(POINT_NAMES)}, 3) in POINT_NAMES order, "
+                         f"got {pts.shape}")
     cfg = config if config is not None else IKConfig()
     if isinstance(previous, IKResult):
         previous = previous.pose

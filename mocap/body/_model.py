@@ -53,6 +53,8 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from mocap.layout import POINT_NAMES
+
 __all__ = [
     "DOF_NAMES",
     "JOINT_NAMES",
@@ -122,7 +124,6 @@ def euler_zxy(r: Array) -> tuple[float, float, float]:
 
 # -- skeleton -----------------------------------------------------------------------
 
-POINT_NAMES: tuple[str, ...] = ("torso", "head", "left_hand", "right_hand", "left_foot", "right_foot")
 
 JOINT_NAMES: tuple[str, ...] = (
     "torso",

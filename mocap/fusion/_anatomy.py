@@ -28,9 +28,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["head_to_torso", "limit_drift", "rigid_torso"]
+from mocap.layout import HEAD as _HEAD
+from mocap.layout import LEFT_FOOT as _LEFT_FOOT
+from mocap.layout import RIGHT_FOOT as _RIGHT_FOOT
+from mocap.layout import TORSO as _TORSO
 
-_TORSO, _HEAD, _LEFT_FOOT, _RIGHT_FOOT = 0, 1, 4, 5
+__all__ = ["head_to_torso", "limit_drift", "rigid_torso"]
 
 
 def head_to_torso(model: object) -> float:

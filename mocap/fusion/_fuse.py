@@ -47,6 +47,7 @@ from numpy.typing import ArrayLike, NDArray
 from mocap.fusion._labels import LEFT_RIGHT_PAIRS, fix_left_right, fix_left_right_body
 from mocap.geometry import CameraGroup
 from mocap.geometry.triangulation import triangulate_pair, triangulate_views
+from mocap.layout import N_POINTS
 
 __all__ = ["FusedPoints", "Method", "fuse_points"]
 
@@ -192,7 +193,7 @@ def fuse_points(
         weights = np.clip(np.nan_to_num(weights, nan=0.0), 0.05, 1.0)
     # Undistorted once for the labelling and every N-view round (None: not needed).
     xy: NDArray[np.float64] | None = None
-    if fix_labels and p == 6:
+    if fix_labels and p == N_POINTS:
         if labels == "body" and 1 in relabel:
             # Every point found takes part in the labelling, the doubtful ones too (with
             # their low confidence as weight): a view with one hand under the visibility

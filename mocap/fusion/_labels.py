@@ -48,11 +48,12 @@ from numpy.typing import NDArray
 
 from mocap.geometry import CameraGroup
 from mocap.geometry.triangulation import triangulate_views
+from mocap.layout import FEET, HANDS
 
 __all__ = ["LEFT_RIGHT_PAIRS", "LabelFix", "fix_left_right", "fix_left_right_body"]
 
 # (left, right) point indices in POINT_NAMES order: hands, feet.
-LEFT_RIGHT_PAIRS: tuple[tuple[int, int], ...] = ((2, 3), (4, 5))
+LEFT_RIGHT_PAIRS: tuple[tuple[int, int], ...] = (HANDS, FEET)
 
 # Most cameras whose swap combinations are enumerated; more are left as labelled.
 _MAX_CAMERAS = 8

@@ -34,6 +34,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mocap.geometry import CameraGroup
+from mocap.layout import POINT_NAMES
 
 __all__ = ["DEFAULT_BLOB_RADII", "Occluders", "PredictedViews", "body_occluders", "predict_views"]
 
@@ -70,8 +71,8 @@ class Occluders:
     owner: NDArray[np.int64]
 
 
-# Body parts that are a tracked point's own part (POINT_NAMES order).
-_OWN_PARTS = ("torso", "head", "left_hand", "right_hand", "left_foot", "right_foot")
+# Body parts that are a tracked point's own part (POINT_NAMES order: each bears its name).
+_OWN_PARTS = POINT_NAMES
 
 
 def body_occluders(model: Any, joints: Any, per_segment: int = 4) -> Occluders:

@@ -46,6 +46,7 @@ from mocap.keypoints._blazepose import (
     roi_from_points,
 )
 from mocap.keypoints._models import TFLiteModel, model_path
+from mocap.layout import N_POINTS
 
 __all__ = ["KeypointTracker", "six_points"]
 
@@ -85,9 +86,9 @@ def six_points(lm: Landmarks) -> tuple[NDArray[np.float64], NDArray[np.float64],
     uv, vis = lm.uv, lm.visibility
     hips = 0.5 * (uv[_L_HIP] + uv[_R_HIP])
     shoulders = 0.5 * (uv[_L_SHOULDER] + uv[_R_SHOULDER])
-    points = np.empty((6, 2))
-    conf = np.empty(6)
-    area = np.empty(6)
+    points = np.empty((N_POINTS, 2))
+    conf = np.empty(N_POINTS)
+    area = np.empty(N_POINTS)
     points[0] = hips + TORSO_UP * (shoulders - hips)
     conf[0] = vis[[_L_SHOULDER, _R_SHOULDER, _L_HIP, _R_HIP]].mean()
     quad = uv[[_L_SHOULDER, _R_SHOULDER, _R_HIP, _L_HIP]]
@@ -147,7 +148,7 @@ class KeypointTracker:
         self._since_detect = 0
         self.last_landmarks: Landmarks | None = None
         self._smooth: NDArray[np.float64] | None = None
-        self._speed = np.zeros(6)
+        self._speed = np.zeros(N_POINTS)
 
     def update(
         self,
@@ -205,7 +206,7 @@ class KeypointTracker:
         hi = np.nanmax(lm.uv[:33], axis=0)
         x0, y0 = max(0, int(lo[0])), max(0, int(lo[1]))
         bbox = (x0, y0, max(0, min(w, int(hi[0]) + 1) - x0), max(0, min(h, int(hi[1]) + 1) - y0))
-        return Observation2D(points, cov, area, conf, visible, np.zeros(6, bool), bbox=bbox)
+        return Observation2D(points, cov, area, conf, visible, np.zeros(N_POINTS, bool), bbox=bbox)
 
     def _smoothed(self, points: NDArray[np.float64], body: float) -> NDArray[np.float64]:
         """A one-euro filter per point (Casiez et al. 2012), as the models' authors smooth
@@ -275,7 +276,7 @@ def _tiles(rgb: NDArray[np.uint8]) -> list[tuple[int, int, NDArray[np.uint8]]]:
 def _roi_from_prediction(uv: NDArray[np.float64]) -> Roi | None:
     """A body ROI from the predicted six points: centre between torso and feet's mean
     (about the hip centre) and the head, upright along torso->head."""
-    if uv.shape != (6, 2):
+    if uv.shape != (N_POINTS, 2):
         return None
     ok: NDArray[np.bool_] = np.asarray(np.isfinite(uv).all(axis=1), dtype=bool)
     if not (ok[0] and ok[1]):

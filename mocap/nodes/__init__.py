@@ -12,12 +12,21 @@ anything importing this package first):
   folder (:mod:`mocap.nodes._integrate`);
 - ``mocap.output`` -- the run folder's point files and report on a node of its own.
 
-Array layouts between the nodes: :mod:`mocap.nodes._layout`. Example clusters:
+Array layouts between the nodes: :mod:`mocap.layout`. Example clusters:
 ``configs/mocap_2cam.yaml`` and ``configs/mocap_6cam.yaml`` (paper Fig. 15).
 """
 
 from __future__ import annotations
 
+from mocap.layout import (
+    BLOB_COLUMNS,
+    POSE_COLUMNS,
+    decode_blobs,
+    decode_views,
+    encode_blobs,
+    encode_pose,
+    encode_views,
+)
 from mocap.nodes._args import CaptureArgs, IntegrateArgs, OutputArgs
 from mocap.nodes._camera import capture_post, capture_pre, capture_user, track2d_user
 from mocap.nodes._integrate import (
@@ -27,15 +36,6 @@ from mocap.nodes._integrate import (
     output_post,
     output_pre,
     output_user,
-)
-from mocap.nodes._layout import (
-    BLOB_COLUMNS,
-    POSE_COLUMNS,
-    decode_blobs,
-    decode_views,
-    encode_blobs,
-    encode_pose,
-    encode_views,
 )
 from rpv_async.node import TaskDef, register
 

@@ -33,7 +33,7 @@ Arguments (``args:`` in the connection file; the same block on every node of a c
 Per frame ``t`` (paced by the FSS): read frame ``t`` of this camera (a session shorter than
 the run wraps round), put it on output ``image`` (YUV422) when the node has one, and -- with
 tracking -- run the camera's :class:`mocap.track2d.Tracker` with the prediction from the
-integration node and write ``blobs`` (see :mod:`mocap.nodes._layout`): async ``views``
+integration node and write ``blobs`` (see :mod:`mocap.layout`): async ``views``
 (C, 6, 6), the prediction already projected into every camera with its visibility, image
 motion and the frame it is for (extrapolated here to frame ``t``), when the config wires
 it; else ``predicted`` (6, 3) world points, projected here, and
@@ -50,7 +50,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mocap._cpu import StageTimes
-from mocap.nodes._layout import decode_views, encode_blobs
+from mocap.layout import N_POINTS, decode_predicted, decode_views, decode_visibility, encode_blobs
 from mocap.nodes._stats import StageClock, at_low_priority, single_threaded
 from mocap.offline import RunInput, open_input
 from mocap.pipeline import aged_prediction
@@ -194,7 +194,7 @@ def _prediction(
 ) -> tuple[NDArray[np.float64] | None, NDArray[np.bool_] | None]:
     """Predicted 2-D positions (6, 2) and visibility (6,) for this camera, or Nones.
 
-    From async ``views`` (C, 6, 6, see :mod:`mocap.nodes._layout`) when the config wires
+    From async ``views`` (C, 6, 6, see :mod:`mocap.layout`) when the config wires
     it -- the integration node has projected the prediction into every camera already, for
     a frame it names -- extrapolated to this camera's frame ``frame`` by its image motion
     (none when it is more than :data:`mocap.pipeline.MAX_PREDICTION_AGE` frames off); else
@@ -215,15 +215,15 @@ def _prediction(
     predicted = async_inputs.get("predicted")
     if predicted is None:
         return None, None
-    points = np.asarray(predicted.value, dtype=np.float64).reshape(6, 3)
+    points = decode_predicted(predicted.value)
     uv = np.asarray(state.camera.project(points), dtype=np.float64)
     unknown = ~np.isfinite(uv).all(axis=1)
-    visible = np.ones(6, dtype=bool)
+    visible = np.ones(N_POINTS, dtype=bool)
     vis = async_inputs.get("visibility")
     if vis is not None:
-        table = np.asarray(vis.value).reshape(-1, 6)
-        if state.cam < len(table):
-            visible = table[state.cam].astype(bool)
+        row = decode_visibility(vis.value, state.cam)
+        if row is not None:
+            visible = row
     # The tracker reads False as "predicted occluded": say nothing where nothing is predicted.
     return uv, visible | unknown
 

@@ -43,8 +43,19 @@ from typing import Any
 import numpy as np
 
 from mocap.fusion import Method
+from mocap.layout import (
+    BLOB_CONFIDENCE,
+    BLOB_OCCLUDED,
+    BLOB_VISIBLE,
+    N_POINTS,
+    decode_blobs,
+    decode_pose,
+    encode_pose,
+    encode_predicted,
+    encode_views,
+    encode_visibility,
+)
 from mocap.nodes._camera import open_run_input
-from mocap.nodes._layout import decode_blobs, encode_pose, encode_views
 from mocap.nodes._stats import StageClock, single_threaded
 from mocap.offline import RunInput
 from mocap.pipeline import FrameResult, Integrator
@@ -194,12 +205,12 @@ def integrate_user(inputs: Any, outputs: Any, async_inputs: Any, state: Integrat
 def _integrate(inputs: Any, outputs: Any, state: IntegrateState) -> None:
     c = len(state.cameras)
     blobs = _gathered(inputs["blobs"], c)
-    uv = np.full((c, 6, 2), np.nan)
-    seen = np.zeros((c, 6), dtype=bool)
+    uv = np.full((c, N_POINTS, 2), np.nan)
+    seen = np.zeros((c, N_POINTS), dtype=bool)
     present = np.zeros(c, dtype=bool)
     learned = state.integrator.weight_by_confidence
-    confidence = np.zeros((c, 6))
-    doubtful = np.zeros((c, 6), dtype=bool) if learned else None
+    confidence = np.zeros((c, N_POINTS))
+    doubtful = np.zeros((c, N_POINTS), dtype=bool) if learned else None
     for k, arr in enumerate(blobs[:c]):
         uv[k], seen[k], present[k] = decode_blobs(arr)
         if not present[k]:
@@ -208,8 +219,9 @@ def _integrate(inputs: Any, outputs: Any, state: IntegrateState) -> None:
             # A learned detector's low-confidence points: found, not visible, not occluded
             # (mocap.pipeline.doubtful_observations), and its confidence as view weight.
             row = np.asarray(arr, dtype=np.float64)
-            confidence[k] = row[:, 4]
-            doubtful[k] = np.isfinite(uv[k]).all(axis=1) & (row[:, 2] <= 0.5) & (row[:, 3] <= 0.5)
+            confidence[k] = row[:, BLOB_CONFIDENCE]
+            doubtful[k] = (np.isfinite(uv[k]).all(axis=1) & (row[:, BLOB_VISIBLE] <= 0.5)
+                           & (row[:, BLOB_OCCLUDED] <= 0.5))
     frame = int(inputs.frame)
     meta = inputs.meta.get("blobs")
     capture = float(meta.capture_ts) if meta is not None and meta.capture_ts else 0.0
@@ -223,9 +235,9 @@ def _integrate(inputs: Any, outputs: Any, state: IntegrateState) -> None:
             views, frame + 1 if made_for is None else made_for,
             state.integrator.predicted_motion()))
     if "predicted" in wired:
-        outputs.send_async("predicted", result.predicted_next.astype(np.float32))
+        outputs.send_async("predicted", encode_predicted(result.predicted_next))
     if "visibility" in wired:
-        outputs.send_async("visibility", views.visible.astype(np.uint8))
+        outputs.send_async("visibility", encode_visibility(views.visible))
     if "pose" in outputs:
         encode_pose(result, outputs["pose"])
     if capture:
@@ -362,15 +374,14 @@ def output_user(inputs: Any, outputs: Any, async_inputs: Any, state: OutputState
     pose = inputs["pose"]
     if pose is None:
         return
-    arr = np.asarray(pose, dtype=np.float64)
+    rows = decode_pose(pose)
     c = len(state.cameras)
-    method = arr[:, 6].astype(np.int8)
     frame = int(inputs.frame)
-    nan_uv = np.full((c, 6, 2), np.nan)
+    nan_uv = np.full((c, N_POINTS, 2), np.nan)
     state.results.append(FrameResult(
-        frame=frame, time=frame / state.fps, points=arr[:, 0:3].copy(), method=method,
-        n_views=arr[:, 7].astype(np.int64), smoothed=arr[:, 3:6].copy(),
-        predicted_next=np.full((6, 3), np.nan), pair=(0, 1), uv_used=nan_uv,
+        frame=frame, time=frame / state.fps, points=rows.points, method=rows.method,
+        n_views=rows.n_views, smoothed=rows.smoothed,
+        predicted_next=np.full((N_POINTS, 3), np.nan), pair=(0, 1), uv_used=nan_uv,
         uv_tracked=nan_uv.copy(), present=np.zeros(c, dtype=bool),
     ))
     meta = inputs.meta.get("pose")

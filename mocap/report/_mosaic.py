@@ -46,7 +46,7 @@ def _draw_blobs(
                 if contour is None or len(contour) < 2:
                     continue
                 pts = np.round(np.asarray(contour, dtype=np.float64)).astype(np.int32)
-                cv2.polylines(image, [pts.reshape(-1, 1, 2)], True, POINT_COLORS[k % 6], 1)
+                cv2.polylines(image, [pts.reshape(-1, 1, 2)], True, POINT_COLORS[k % len(POINT_COLORS)], 1)
         positions = np.asarray(observation.positions, dtype=np.float64)
         for k, (u, v) in enumerate(positions):
             if np.isfinite(u) and np.isfinite(v):

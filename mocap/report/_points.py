@@ -29,16 +29,12 @@ from typing import Any
 import numpy as np
 
 from mocap.fusion import Method
+from mocap.layout import POINT_NAMES
 from mocap.pipeline import FrameResult
 
 __all__ = ["POINT_NAMES", "csv_header", "csv_row", "frame_record", "write_points_csv",
            "write_points_json"]
 
-# Same order as mocap.body.POINT_NAMES (docs/ARCHITECTURE.md); kept here so the report can be
-# written without importing the body model.
-POINT_NAMES: tuple[str, ...] = (
-    "torso", "head", "left_hand", "right_hand", "left_foot", "right_foot",
-)
 
 _METHOD_NAMES = {int(m): m.name.lower() for m in Method}
 

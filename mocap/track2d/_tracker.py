@@ -41,6 +41,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mocap._cpu import StageTimes
+from mocap.layout import (
+    HEAD,
+    LEFT_FOOT,
+    LEFT_HAND,
+    N_POINTS,
+    POINT_NAMES,
+    RIGHT_FOOT,
+    RIGHT_HAND,
+)
 
 from ._background import BackgroundModel, Silhouette
 from ._bare import arm_ends, bare_share, hand_at_arm_end, hand_on_skin, head_from_top, thin_skin
@@ -58,10 +67,8 @@ from ._skin import SkinModel
 
 __all__ = ["POINT_NAMES", "Observation2D", "Tracker"]
 
-#: The six tracked points, in the project-wide order (``mocap.body.POINT_NAMES``).
-POINT_NAMES = ("torso", "head", "left_hand", "right_hand", "left_foot", "right_foot")
-_SKIN = (1, 2, 3)  # also sliced as [1:4] (views, cheaper than fancy-index copies)
-_FEET = (4, 5)  # also sliced as [4:6]
+_SKIN = (HEAD, LEFT_HAND, RIGHT_HAND)  # also sliced as [1:4] (views, cheaper than fancy-index copies)
+_FEET = (LEFT_FOOT, RIGHT_FOOT)  # also sliced as [4:6]
 # Re-acquisition: frames after it during which a given prediction this far (px) from the
 # tracker's own is not used (a prediction moves ~10 px a frame at most here).
 _DOUBT_FRAMES = 5
@@ -112,10 +119,10 @@ class Observation2D:
     @classmethod
     def empty(cls, occluded: NDArray[np.bool_] | None = None) -> Observation2D:
         """An observation with nothing found."""
-        occ = np.zeros(6, bool) if occluded is None else occluded.copy()
+        occ = np.zeros(N_POINTS, bool) if occluded is None else occluded.copy()
         return cls(
-            np.full((6, 2), np.nan), np.full((6, 2, 2), np.nan), np.zeros(6), np.zeros(6),
-            np.zeros(6, bool), occ,
+            np.full((N_POINTS, 2), np.nan), np.full((N_POINTS, 2, 2), np.nan),
+            np.zeros(N_POINTS), np.zeros(N_POINTS), np.zeros(N_POINTS, bool), occ,
         )
 
 
@@ -287,12 +294,13 @@ class Tracker:
 
     def reset(self) -> None:
         """Forget the past (positions, velocities, blob sizes)."""
-        self._pos = np.full((6, 2), np.nan)
-        self._vel = np.zeros((6, 2))
-        self._area = np.zeros(6)
-        self._cov = np.full((6, 2, 2), np.nan)
-        self._lost = np.full(6, _NEVER)
-        self._doubt = np.zeros(6, dtype=np.int64)  # frames the given prediction is doubted
+        self._pos = np.full((N_POINTS, 2), np.nan)
+        self._vel = np.zeros((N_POINTS, 2))
+        self._area = np.zeros(N_POINTS)
+        self._cov = np.full((N_POINTS, 2, 2), np.nan)
+        self._lost = np.full(N_POINTS, _NEVER)
+        # frames the given prediction is doubted
+        self._doubt = np.zeros(N_POINTS, dtype=np.int64)
         self._head_radii: list[float] = []
         self._clear_covers: list[float] = []
         self.last_silhouette: Silhouette | None = None
@@ -601,18 +609,20 @@ class Tracker:
         """
         clock = self.stage_cpu
         clock.start()
-        occluded = np.zeros(6, bool)
+        occluded = np.zeros(N_POINTS, bool)
         if predicted_visible is not None:
             vis = np.asarray(predicted_visible)
-            if vis.shape != (6,):
-                raise ValueError(f"predicted_visible: expected shape (6,), got {vis.shape}")
+            if vis.shape != (N_POINTS,):
+                raise ValueError(
+                    f"predicted_visible: expected shape ({N_POINTS},), got {vis.shape}")
             occluded = ~vis.astype(bool)
         own = self._own_prediction()
         pred = own
         if predicted_2d is not None:
             given = np.asarray(predicted_2d, np.float64)
-            if given.shape != (6, 2):
-                raise ValueError(f"predicted_2d: expected shape (6, 2), got {given.shape}")
+            if given.shape != (N_POINTS, 2):
+                raise ValueError(
+                    f"predicted_2d: expected shape ({N_POINTS}, 2), got {given.shape}")
             pred = np.where(np.isfinite(given), given, own)
             self._distrust_failed(pred, own, occluded)
         bgr = to_bgr(frame)
@@ -651,15 +661,15 @@ class Tracker:
         clock = self.stage_cpu
         clock.lap("skin")
 
-        positions = np.full((6, 2), np.nan)
-        covs = np.full((6, 2, 2), np.nan)
-        areas = np.zeros(6)
-        conf = np.zeros(6)
+        positions = np.full((N_POINTS, 2), np.nan)
+        covs = np.full((N_POINTS, 2, 2), np.nan)
+        areas = np.zeros(N_POINTS)
+        conf = np.zeros(N_POINTS)
         contours = list(_empty_contours())
         pred_roi = pred - origin
         # Points found but judged unreliable this frame (reported not visible, so the
         # integration node leaves this view out for them).
-        ambiguous = np.zeros(6, bool)
+        ambiguous = np.zeros(N_POINTS, bool)
 
         # Skin blobs: head and hands.
         pred_given = pred_roi.copy()

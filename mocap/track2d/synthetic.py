@@ -20,6 +20,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from mocap.layout import POINT_INDEX, POINT_NAMES
+
 from ._frames import bgr_to_yuyv
 
 __all__ = ["SceneFrame", "SyntheticScene"]
@@ -185,8 +187,8 @@ class SyntheticScene:
                           silhouette >= 0.5, axes)
 
 
-_NAMES = ("torso", "head", "left_hand", "right_hand", "left_foot", "right_foot")
+_NAMES = POINT_NAMES
 
 
 def _idx(name: str) -> int:
-    return _NAMES.index(name)
+    return POINT_INDEX[name]

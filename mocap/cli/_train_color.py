@@ -10,7 +10,8 @@ images (and on held-out pairs with ``--holdout``).
 is estimated with the person excluded (or read from ``--background DIR/<video stem>.png``),
 the person's silhouettes in frames spread over the videos seed a generic skin prior in
 normalised rg, and eqs. 1-2 are fitted and iterated on the footage's own skin
-(``mocap.track2d.fit_auto``). VIDEOS are video files or a session folder (its videos). The
+(``mocap.track2d.fit_auto``). VIDEOS are video files, image folders, image patterns
+(``cam1/%04d.jpg``, globs) or session folders (their cameras' videos). The
 quality figures go into the TOML's ``[auto]`` table and are printed, with warnings.
 """
 
@@ -20,6 +21,7 @@ import argparse
 import glob
 import json
 import sys
+from collections.abc import Sized
 from pathlib import Path
 from typing import cast
 
@@ -39,7 +41,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     p.add_argument("inputs", nargs="+", metavar="IMAGES MASKS | VIDEOS",
                    help="image file, folder or glob pattern, then mask file, folder or glob "
-                        "(non-zero = skin); with --auto: video files or a session folder")
+                        "(non-zero = skin); with --auto: video files, image folders or "
+                        "patterns, or session folders")
     p.add_argument("--auto", action="store_true",
                    help="no masks: self-train from the footage (see above)")
     p.add_argument("--frames", type=int, default=8, metavar="N",
@@ -76,37 +79,57 @@ def _read(path: Path, flags: int) -> NDArray[np.uint8]:
     return cast(NDArray[np.uint8], img)
 
 
-def _videos(specs: list[str]) -> list[Path]:
-    out: list[Path] = []
+def _footage(specs: list[str]) -> list[tuple[str, str]]:
+    """``(name, location)`` per recording: a session folder gives its cameras' videos
+    (whatever its ``[videos]`` name: files, image folders, patterns), anything else is one
+    source as ``open_source`` reads it (video file, image folder, glob or ``%d`` pattern).
+    ``name`` is what ``--background DIR/<name>.png`` is looked up by."""
+    out: list[tuple[str, str]] = []
     for spec in specs:
         path = Path(spec)
-        if path.is_dir() and (path / "session.toml").is_file():
+        if path.is_dir() and (path / "calibration.toml").is_file():
             from mocap.studio import load_session
 
-            out += [Path(v) for v in load_session(path).videos.values()]
-        elif path.is_file():
-            out.append(path)
+            session = load_session(path)
+            out += [(name, str(loc)) for name, loc in session.videos.items()]
+        elif path.exists() or "%" in spec or any(ch in spec for ch in "*?["):
+            out.append((path.stem if path.is_file() else path.name or spec, spec))
         else:
-            raise FileNotFoundError(f"VIDEOS: no video file or session folder {spec!r}")
+            raise FileNotFoundError(
+                f"VIDEOS: {spec!r} is no video file, image folder, image pattern or session "
+                f"folder (one with a calibration.toml)"
+            )
     return out
 
 
+def _spread_frames(location: str, count: int) -> tuple[list[NDArray[np.uint8]], int, str]:
+    """Up to ``count`` frames spread evenly over a recording, at its own size, in BGR;
+    with the recording's frame count and a description for messages."""
+    from mocap.studio import FrameSpec, open_source
+
+    with open_source(location) as probe:  # native size: the first frame, unconverted
+        native = probe.native_size()
+    with open_source(location, FrameSpec(native[0], native[1], "bgr")) as src:
+        if not isinstance(src, Sized):  # a camera or a stream: no frames to spread over
+            raise ValueError(f"{src.describe()}: --auto trains on recorded footage; record "
+                             f"it first (a video file or an image folder)")
+        n = len(src)
+        if n < 1:
+            raise ValueError(f"{src.describe()}: no frames")
+        picks = np.unique(np.linspace(0, n - 1, min(n, count)).astype(int))
+        return [src.read(int(i)).copy() for i in picks], n, src.describe()
+
+
 def run_auto(args: argparse.Namespace) -> int:
-    from mocap.studio import FrameSpec, VideoFileSource
     from mocap.track2d import BackgroundModel, estimate_background, fit_auto
 
     if args.frames < 1:
         raise ValueError(f"--frames: expected a positive count, got {args.frames}")
     frames, silhouettes, backgrounds = [], [], []
-    for video in _videos(args.inputs):
-        probe = cv2.VideoCapture(str(video))
-        w, h = int(probe.get(cv2.CAP_PROP_FRAME_WIDTH)), int(probe.get(cv2.CAP_PROP_FRAME_HEIGHT))
-        probe.release()
-        with VideoFileSource(video, FrameSpec(w, h, "bgr")) as src:
-            n = len(src)
-            spread = [src.read(int(i)).copy() for i in np.linspace(0, n - 1, min(n, 40))]
+    for name, location in _footage(args.inputs):
+        spread, n, what = _spread_frames(location, 40)
         if args.background:
-            png = Path(args.background) / f"{video.stem}.png"
+            png = Path(args.background) / f"{name}.png"
             bg = _read(png, cv2.IMREAD_COLOR)
             source = f"given {png}"
         else:
@@ -119,7 +142,7 @@ def run_auto(args: argparse.Namespace) -> int:
             frames.append(spread[i])
             silhouettes.append(model.subtract(spread[i]).mask)
         backgrounds.append(bg)
-        print(f"{video}: {n} frames, background {source}", file=sys.stderr)
+        print(f"{what}: {n} frames, background {source}", file=sys.stderr)
     skin, quality = fit_auto(frames, silhouettes, backgrounds=backgrounds,
                              hit_rate=args.hit_rate)
     lines = [skin.to_toml(), "# how the model was trained (mocap train-color --auto)", "[auto]"]

@@ -226,6 +226,15 @@ class FrameSource(ABC):
         """What this source reads, for messages (a path, a URL, a device)."""
         return type(self).__name__
 
+    def native_size(self) -> tuple[int, int]:
+        """(width, height) of the source's own frames, before any conversion to
+        :attr:`spec` (reads the first frame where the size is not known yet)."""
+        native = getattr(self, "source_size", None)
+        if native is None:
+            image = self._read_source_frame(0)[1]
+            native = (image.shape[1], image.shape[0])
+        return int(native[0]), int(native[1])
+
     @abstractmethod
     def _read_source_frame(self, frame: int) -> tuple[int, NDArray[np.uint8]]:
         """The source's frame for FSS ``frame``: ``(source_index, image)``, unconverted."""

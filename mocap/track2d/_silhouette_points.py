@@ -279,9 +279,10 @@ def _shoe_split(
             continue
         # Every pixel to its nearest core (a Voronoi split by distance labels).
         seeds = np.where((labels == a) | (labels == b), 0, 255).astype(np.uint8)
-        _, near = cv2.distanceTransformWithLabels(
+        _, near_any = cv2.distanceTransformWithLabels(
             seeds, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
         )
+        near = np.asarray(near_any, np.int32)  # labels are int32 already: no copy
         sy, sx = np.nonzero(seeds == 0)
         lut = np.zeros(int(near.max()) + 1, np.int32)
         lut[near[sy, sx]] = labels[sy, sx]

@@ -26,6 +26,7 @@ from _benchlib import cpu_model, save_json
 
 from mocap._progress import Progress
 from mocap.keypoints import KeypointTracker, keypoints_available
+from mocap.layout import POINT_NAMES
 from mocap.offline import make_studio
 
 
@@ -68,7 +69,7 @@ def bench_size(size: tuple[int, int], frames: int, bar: Progress) -> dict[str, A
             detect_cpu.append(time.thread_time() - c0)
         bar.update(size=f"{size[0]}x{size[1]}", cam=cam)  # per camera, after its timings
     err = np.array(errors)
-    names = ("torso", "head", "left_hand", "right_hand", "left_foot", "right_foot")
+    names = POINT_NAMES
     return {
         "size": f"{size[0]}x{size[1]}",
         "studio": "hard (bare arms, torso, feet; bystander)" if hard else "default",

@@ -2,7 +2,7 @@
 
 :class:`KeypointTracker` has the blob :class:`mocap.track2d.Tracker`'s interface
 (``update(image, predicted_uv, predicted_visible) -> Observation2D``, ``reset()``), so the
-pipelines, the capture node and the blob layout (``mocap.nodes._layout``) take either.
+pipelines, the capture node and the blob layout (``mocap.layout``) take either.
 
 Per frame: the ROI from the last frame's landmarks (ROI tracking) -- else from the
 integration node's prediction of this camera's six points when there is one -- else the

@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from mocap.layout import POINT_INDEX, POINT_NAMES
+from mocap.layout import N_POINTS, POINT_INDEX, POINT_NAMES
 
 from ._frames import bgr_to_yuyv
 
@@ -175,7 +175,7 @@ class SyntheticScene:
             owner[a2 >= 0.5] = idx
         points = np.array([p[n][:2] for n in _NAMES], np.float64)
         axes = np.array([p[n][2:4] for n in _NAMES], np.float64)
-        visible = np.zeros(6, bool)
+        visible = np.zeros(N_POINTS, bool)
         for i, n in enumerate(_NAMES):
             ex, ey, ax, ay, _ = p[n]
             full = math.pi * ax * ay

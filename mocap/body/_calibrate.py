@@ -21,7 +21,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from mocap.layout import N_POINTS
+from mocap.layout import HEAD, LEFT_FOOT, LEFT_HAND, N_POINTS, RIGHT_FOOT, RIGHT_HAND, TORSO
 
 from ._model import BodyModel
 
@@ -59,7 +59,7 @@ def calibrate_model(
         d = np.linalg.norm(pts[:, a] - pts[:, b], axis=1)
         return d[np.isfinite(d)]
 
-    head_torso = distances(1, 0)
+    head_torso = distances(HEAD, TORSO)
     if len(head_torso) < min_frames:
         raise ValueError(
             f"points: the head-torso distance is seen in {len(head_torso)} frames, "
@@ -71,9 +71,9 @@ def calibrate_model(
     height = head / (unit.torso_upper + 0.5 * unit.head_length)
     model = BodyModel.from_height(height)
 
-    span_d = distances(2, 3)
+    span_d = distances(LEFT_HAND, RIGHT_HAND)
     span = float(np.percentile(span_d, percentile)) if len(span_d) >= min_frames else None
-    legs = np.concatenate([distances(4, 0), distances(5, 0)])
+    legs = np.concatenate([distances(LEFT_FOOT, TORSO), distances(RIGHT_FOOT, TORSO)])
     leg = float(np.percentile(legs, percentile)) if len(legs) >= min_frames else None
     arm_scale = leg_scale = 1.0
     if span is not None:

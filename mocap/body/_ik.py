@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from mocap.layout import FEET, HANDS
+
 from ._model import (
     CHART_BASIS,
     FLIP_X,
@@ -173,7 +175,7 @@ def _estimate_pan(model: BodyModel, points: Array, config: IKConfig) -> float | 
     if hand_weight is None:
         hand_weight = sum(model.link_lengths("left_leg")) / sum(model.link_lengths("left_arm"))
     lx = ly = 0.0
-    for (left, right), weight in (((2, 3), hand_weight), ((4, 5), config.foot_weight)):
+    for (left, right), weight in ((HANDS, hand_weight), (FEET, config.foot_weight)):
         v = points[left] - points[right]
         if not (math.isnan(v[0]) or math.isnan(v[1])):
             lx += weight * float(v[0])

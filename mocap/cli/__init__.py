@@ -34,6 +34,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def add_command(subparsers: argparse._SubParsersAction[argparse.ArgumentParser], name: str,
+                help_text: str, doc: str | None) -> argparse.ArgumentParser:
+    """Subcommand ``name``: ``help_text`` in the command list, and its module docstring
+    ``doc`` as the ``--help`` description, line breaks kept."""
+    return subparsers.add_parser(name, help=help_text, description=doc,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
 _ROLE = re.compile(r":[a-z]+:`(~?)([^`]+)`")
 
 

@@ -28,14 +28,12 @@ from typing import Any
 import cv2
 import numpy as np
 
+from mocap.cli import add_command
+
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = subparsers.add_parser(
-        "background",
-        help="choose or record empty-room frames (the background) per camera",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = add_command(subparsers, "background",
+                    "choose or record empty-room frames (the background) per camera", __doc__)
     sub = p.add_subparsers(dest="action", required=True)
     c = sub.add_parser("choose", help="find frames the subject stepped out of, else estimate")
     c.add_argument("inputs", nargs="+", metavar="SESSION_DIR | VIDEO",

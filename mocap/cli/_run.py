@@ -24,17 +24,14 @@ from pathlib import Path
 from typing import Any
 
 from mocap._progress import Progress
+from mocap.cli import add_command
 from mocap.detectors import DETECTORS
 from mocap.offline import open_input, run_offline
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = subparsers.add_parser(
-        "run",
-        help="run the motion capture offline on the studio or a session folder",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = add_command(subparsers, "run",
+                    "run the motion capture offline on the studio or a session folder", __doc__)
     src = p.add_argument_group("input (default: the built-in synthetic studio)")
     src.add_argument("--session", metavar="DIR", help="replay this session folder instead")
     src.add_argument("--cameras", type=int, default=6, help="studio cameras, 2-8 (default 6)")

@@ -26,17 +26,14 @@ import cv2
 import numpy as np
 
 from mocap._progress import Progress
+from mocap.cli import add_command
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     from mocap.studio import DEFAULT_CODEC, MOTIONS
 
-    p = subparsers.add_parser(
-        "synth",
-        help="render a synthetic multi-camera session with ground truth",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = add_command(subparsers, "synth",
+                    "render a synthetic multi-camera session with ground truth", __doc__)
     p.add_argument("-o", "--output", required=True, help="session folder to write")
     p.add_argument("--cameras", type=int, default=None,
                    help="number of cameras, 2-8 (default 6; 4 with --hard)")

@@ -29,16 +29,14 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from mocap.cli import add_command
+
 _IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm"}
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = subparsers.add_parser(
-        "train-color",
-        help="fit the skin colour model (eqs. 1-2) from images and skin masks",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = add_command(subparsers, "train-color",
+                    "fit the skin colour model (eqs. 1-2) from images and skin masks", __doc__)
     p.add_argument("inputs", nargs="+", metavar="IMAGES MASKS | VIDEOS",
                    help="image file, folder or glob pattern, then mask file, folder or glob "
                         "(non-zero = skin); with --auto: video files, image folders or "

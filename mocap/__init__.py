@@ -7,6 +7,7 @@ Algorithms are pure functions on numpy arrays that know nothing of asyncio; only
 - ``mocap.body``      14-part body model, analytic IK, filters, BVH/CSV/TRC export, drawing
 - ``mocap.studio``    synthetic multi-camera studio with ground truth; real frame sources
 - ``mocap.track2d``   background, skin colour model, deformable-ellipse blob tracking
+- ``mocap.layout``    the six points and the arrays between the nodes (encoders, decoders)
 - ``mocap.nodes``     the RPV tasks: capture, track2d, integrate, output
 """
 

@@ -2,7 +2,7 @@
 
 The policy (:mod:`rpv_async.node._policy`) decides; :class:`DpmDriver` does. It owns what
 has I/O or threads in it: the FSS queue and the DPM task that feeds the policy its turns,
-the send buffers (:meth:`Start` acquires them), the worker thread that runs ``user`` (or the
+the send buffers (a ``Start`` acquires them), the worker thread that runs ``user`` (or the
 loop thread for an inline task), the DSM queue that publishes finished buffers in order,
 the deadline timers, and the credits of input frames (pruning releases them; a frame a
 running call reads is released when the call returns). Every event the driver sees goes to
@@ -31,25 +31,11 @@ from rpv_async import wire
 from rpv_async._exceptions import DeadlineError
 from rpv_async.clock import Clock
 from rpv_async.config import Fallback, NodeSpec
+from rpv_async.node import _actions as act
+from rpv_async.node._actions import FULL_FAIL, FULL_WAIT, Action
 from rpv_async.node._book import FrameBook
 from rpv_async.node._links import FrameMeta, ReceivedFrame, WriteSlot
-from rpv_async.node._policy import (
-    FULL_FAIL,
-    FULL_WAIT,
-    Abandon,
-    Action,
-    Cancel,
-    Discard,
-    Drop,
-    FramePolicy,
-    IncompleteData,
-    KeepPrevious,
-    Prune,
-    Publish,
-    SendFallback,
-    Start,
-    WakeAt,
-)
+from rpv_async.node._policy import FramePolicy, IncompleteData
 from rpv_async.node._task import Inputs, Outputs
 from rpv_async.node._verdict import Verdict
 
@@ -127,10 +113,13 @@ class DpmDriver:
         self.tg: asyncio.TaskGroup | None = None
         self.worker: asyncio.Task[None] | None = None
         self._timer: asyncio.Task[None] | None = None
+        # One handler per action type (the policy's vocabulary, :mod:`_actions`).
         self.handlers: dict[type, Callable[[Any], list[Action] | None]] = {
-            Start: self._start, Prune: self._prune, Drop: self._drop, Publish: self._publish,
-            Discard: self._discard, SendFallback: self._send_fallback, Cancel: self._cancel,
-            Abandon: self._abandon, KeepPrevious: self._keep_previous, WakeAt: self._wake_at,
+            act.Start: self._start, act.Prune: self._prune, act.Drop: self._drop,
+            act.Publish: self._publish, act.Discard: self._discard,
+            act.SendFallback: self._send_fallback, act.Cancel: self._cancel,
+            act.Abandon: self._abandon, act.KeepPrevious: self._keep_previous,
+            act.WakeAt: self._wake_at,
         }
 
     def set_inline(self, inline: bool) -> None:
@@ -207,7 +196,7 @@ class DpmDriver:
                 await asyncio.wait_for(asyncio.shield(self.worker), 5.0)
 
     # -- actions ----------------------------------------------------------------------
-    def _start(self, a: Start) -> list[Action] | None:
+    def _start(self, a: act.Start) -> list[Action] | None:
         slots = self._try_slots()
         if slots is None:
             if a.if_full == FULL_FAIL:
@@ -221,13 +210,13 @@ class DpmDriver:
             return None
         return self._begin(a, slots)
 
-    async def _start_when_free(self, a: Start) -> None:
+    async def _start_when_free(self, a: act.Start) -> None:
         slots: dict[str, WriteSlot] = {}
         for name, port in self.outputs.items():
             slots[name] = await port.acquire()
         self.apply(self._begin(a, slots) or [])
 
-    def _begin(self, a: Start, slots: dict[str, WriteSlot]) -> list[Action] | None:
+    def _begin(self, a: act.Start, slots: dict[str, WriteSlot]) -> list[Action] | None:
         job = self._make_job(a, slots)
         if self.inline:  # no thread hand-off: the call runs to its end right here
             self._run_inline(job)
@@ -236,7 +225,7 @@ class DpmDriver:
         self.worker = self.tg.create_task(self._process(job), name=f"user-{a.frame}")
         return None
 
-    def _make_job(self, a: Start, slots: dict[str, WriteSlot]) -> _Job:
+    def _make_job(self, a: act.Start, slots: dict[str, WriteSlot]) -> _Job:
         inputs, capture, hops, flags = self.book.inputs(a.frame)
         if self.is_source:
             capture = a.due  # the camera captured frame f at its vertical sync
@@ -279,16 +268,16 @@ class DpmDriver:
             if self.deferred.pop(id(rf), None) is not None:
                 rf.release()
 
-    def _prune(self, a: Prune) -> None:
+    def _prune(self, a: act.Prune) -> None:
         for name, k in self.windows.items():
             self.book.release_below(name, a.frame - k + 2, self.in_use, self.deferred)
 
-    def _drop(self, a: Drop) -> None:
+    def _drop(self, a: act.Drop) -> None:
         self.host.verdict(Verdict(self.pc, a.frame, f"dropped:{a.reason}", a.fss,
                                   a.arrivals or {}))
         self.host.skip_downstream(a.frame, a.reason)
 
-    def _publish(self, a: Publish) -> list[Action] | None:
+    def _publish(self, a: act.Publish) -> list[Action] | None:
         job = self.jobs[a.frame]
         if a.via_dsm or self.dsm_s or not self.send_queue.empty():
             self.send_queue.put_nowait(job)  # in order behind what the DSM holds
@@ -297,37 +286,37 @@ class DpmDriver:
         # the DSM task (one loop iteration less per frame).
         return self._send(job)
 
-    def _discard(self, a: Discard) -> None:
+    def _discard(self, a: act.Discard) -> None:
         job = self.jobs.pop(a.frame)
         self._give_back(job.slots)
-        self._drop(Drop(a.frame, a.reason, job.fss, job.arrivals))
+        self._drop(act.Drop(a.frame, a.reason, job.fss, job.arrivals))
 
-    def _cancel(self, a: Cancel) -> None:
+    def _cancel(self, a: act.Cancel) -> None:
         self.jobs[a.frame].cancel.set()  # the task may poll outputs.cancelled
 
-    def _abandon(self, a: Abandon) -> None:
+    def _abandon(self, a: act.Abandon) -> None:
         job = self.jobs.pop(a.frame, None)  # the late result is never sent
         if job is not None:
             self._give_back(job.slots)
 
-    def _keep_previous(self, a: KeepPrevious) -> None:
+    def _keep_previous(self, a: act.KeepPrevious) -> None:
         self.prev = {n: s.array.copy() for n, s in self.jobs[a.frame].slots.items()}
 
-    def _wake_at(self, a: WakeAt) -> None:
+    def _wake_at(self, a: act.WakeAt) -> None:
         timer = self._timer
         if timer is not None and timer is not asyncio.current_task():
             timer.cancel()
         assert self.tg is not None
         self._timer = self.tg.create_task(self._deadline(a), name=f"deadline-{a.frame}")
 
-    async def _deadline(self, a: WakeAt) -> None:
+    async def _deadline(self, a: act.WakeAt) -> None:
         await self.clock.wait_until(a.at)
         self.apply(self.policy.on_deadline(a.frame, self.clock.now()))
 
-    def _send_fallback(self, a: SendFallback) -> None:
+    def _send_fallback(self, a: act.SendFallback) -> None:
         slots = self._try_slots()
         if slots is None:
-            self._drop(Drop(a.frame, "no_buffer", a.fss, a.arrivals))
+            self._drop(act.Drop(a.frame, "no_buffer", a.fss, a.arrivals))
             return
         job = self.jobs.get(a.frame) if a.aborted else None
         for name, slot in slots.items():

@@ -41,112 +41,27 @@ from dataclasses import dataclass
 from typing import Any
 
 from rpv_async.config import ErrorMode, Fallback, NodePlan, NodeSpec
+from rpv_async.node._actions import (
+    FULL_FAIL,
+    FULL_WAIT,
+    NO_ACTIONS,
+    Abandon,
+    Action,
+    Cancel,
+    Discard,
+    Drop,
+    KeepPrevious,
+    Prune,
+    Publish,
+    SendFallback,
+    Start,
+    WakeAt,
+)
 from rpv_async.node._book import FrameBook
 
-__all__ = [
-    "FULL_FAIL", "FULL_WAIT", "Abandon", "Action", "Cancel", "CompleteQueuing", "DataMissing",
-    "Discard", "Drop", "FramePolicy", "IncompleteData", "KeepPrevious", "PolicySettings",
-    "Prune", "Publish", "SendFallback", "Start", "WakeAt", "make_policy",
-]
+__all__ = ["CompleteQueuing", "DataMissing", "FramePolicy", "IncompleteData", "PolicySettings",
+           "make_policy"]
 
-#: ``Start.if_full``: wait for a free send buffer (complete_queuing backpressure) ...
-FULL_WAIT = "wait"
-#: ... or fail the node (complete_queuing with ``on_full: error``). Any other value is the
-#: reason the frame is dropped with when no buffer is free.
-FULL_FAIL = "fail"
-
-
-# -- actions ---------------------------------------------------------------------------
-@dataclass(frozen=True, slots=True)
-class Start:
-    """Run ``user`` for ``frame`` (due at ``due``, its FSS arrived at ``fss``)."""
-
-    frame: int
-    fss: float
-    due: float
-    arrivals: dict[str, float]
-    if_full: str  # FULL_WAIT, FULL_FAIL or the drop reason
-
-
-@dataclass(frozen=True, slots=True)
-class Prune:
-    """Release the frames no ``user`` call needs once ``frame`` is decided."""
-
-    frame: int
-
-
-@dataclass(frozen=True, slots=True)
-class Drop:
-    """Judge ``frame`` ``dropped:<reason>`` and tell consumers it will not come."""
-
-    frame: int
-    reason: str
-    fss: float
-    arrivals: dict[str, float] | None = None
-
-
-@dataclass(frozen=True, slots=True)
-class Publish:
-    """Send ``frame``'s outputs: now if the DSM is idle, else in order behind it
-    (``via_dsm``: always through the DSM queue, the overlap send at the next FSS)."""
-
-    frame: int
-    via_dsm: bool = False
-
-
-@dataclass(frozen=True, slots=True)
-class Discard:
-    """``user`` skipped ``frame``: give its buffers back, judge it ``dropped:<reason>``."""
-
-    frame: int
-    reason: str
-
-
-@dataclass(frozen=True, slots=True)
-class SendFallback:
-    """Send the fallback of ``frame`` marked INCOMPLETE (``aborted``: its ``user`` call
-    was cancelled at the deadline and its partial output exists)."""
-
-    frame: int
-    fss: float
-    due: float
-    arrivals: dict[str, float]
-    aborted: bool
-
-
-@dataclass(frozen=True, slots=True)
-class Cancel:
-    """Set ``frame``'s cancelled flag (cooperative abort; its result will be discarded)."""
-
-    frame: int
-
-
-@dataclass(frozen=True, slots=True)
-class Abandon:
-    """The late result of an aborted ``frame``: its buffers go back, nothing is sent."""
-
-    frame: int
-
-
-@dataclass(frozen=True, slots=True)
-class KeepPrevious:
-    """Keep ``frame``'s outputs as the ``previous`` fallback."""
-
-    frame: int
-
-
-@dataclass(frozen=True, slots=True)
-class WakeAt:
-    """Call :meth:`FramePolicy.on_deadline` for ``frame`` at time ``at`` (replaces the
-    previous wake-up)."""
-
-    frame: int
-    at: float
-
-
-Action = Start | Prune | Drop | Publish | Discard | SendFallback | Cancel | Abandon \
-    | KeepPrevious | WakeAt
-NO_ACTIONS: list[Action] = []  # returned (never mutated) when nothing is to be done
 
 
 @dataclass(frozen=True)
@@ -359,18 +274,15 @@ class DataMissing(FramePolicy):
         return self.retry()
 
 
-class CompleteQueuing(FramePolicy):
-    """Wait for data, let processing finish: every frame in order; backpressure upstream."""
+class _InOrder(FramePolicy):
+    """The modes that take their FSS one at a time, in order (a frame waits for its data:
+    ``stage`` "data"; the FSS behind it queue here)."""
 
     def __init__(self, settings: PolicySettings, book: FrameBook) -> None:
         super().__init__(settings, book)
         self.queue: deque[tuple[int, float, float]] = deque()  # FSS waiting for their turn
-        self.current: tuple[int, float, float] | None = None  # f, due, fss
-        self.stage = ""  # of current: "data" (waiting), "run" (user), "send" (DSM)
-        self.if_full = FULL_FAIL if settings.fail_when_full else FULL_WAIT
-
-    def is_stale(self, name: str, frame: int) -> bool:
-        return frame <= self.decided - self.windows[name]
+        self.current: Any = None  # the frame being decided (a tuple starting with f)
+        self.stage = ""
 
     def waits_for_arrivals(self) -> bool:
         return self.stage == "data"
@@ -383,17 +295,37 @@ class CompleteQueuing(FramePolicy):
         if self.current is not None:
             return NO_ACTIONS
         acts: list[Action] = []
-        self.next(acts)
+        self.next(fss, acts)
         return acts
 
-    def next(self, acts: list[Action]) -> None:
+    def next(self, now: float, acts: list[Action]) -> None:
         """Take queued FSS in order until one needs to wait."""
-        while self.current is None and self.queue:
+        raise NotImplementedError
+
+    def take(self) -> tuple[int, float, float] | None:
+        """The next queued FSS whose frame is due, as ``(f, due, fss)`` (None: none)."""
+        while self.queue:
             t, due, fss = self.queue.popleft()
-            f = t - self.lag
-            if not self.book.due.is_due(f):
-                continue
-            self.current = (f, due, fss)
+            if self.book.due.is_due(t - self.lag):
+                return t - self.lag, due, fss
+        return None
+
+
+class CompleteQueuing(_InOrder):
+    """Wait for data, let processing finish: every frame in order; backpressure upstream."""
+
+    def __init__(self, settings: PolicySettings, book: FrameBook) -> None:
+        super().__init__(settings, book)
+        self.current: tuple[int, float, float] | None = None  # f, due, fss
+        # stage of current: "data" (waiting), "run" (user), "send" (DSM)
+        self.if_full = FULL_FAIL if settings.fail_when_full else FULL_WAIT
+
+    def is_stale(self, name: str, frame: int) -> bool:
+        return frame <= self.decided - self.windows[name]
+
+    def next(self, now: float, acts: list[Action]) -> None:
+        while self.current is None and (turn := self.take()) is not None:
+            f, due, fss = self.current = turn
             if self.is_source:
                 self.stage = "run"
                 full = FULL_FAIL if self.settings.fail_when_full else self.no_buffer
@@ -420,19 +352,19 @@ class CompleteQueuing(FramePolicy):
             return NO_ACTIONS
         acts: list[Action] = []
         self.check(acts)
-        self.next(acts)
+        self.next(now, acts)
         return acts
 
     def on_no_buffer(self, start: Start, now: float) -> list[Action]:
         self.current, self.stage = None, ""
         acts: list[Action] = [self.prune(start.frame), *super().on_no_buffer(start, now)]
-        self.next(acts)
+        self.next(now, acts)
         return acts
 
     def on_user_done(self, frame: int, skipped: str | None, now: float) -> list[Action]:
         acts = list(self.finish(frame, skipped))
         if self.overlap or skipped is not None:
-            self.done(frame, acts)
+            self.done(frame, now, acts)
         else:
             self.stage = "send"
         return acts
@@ -441,16 +373,16 @@ class CompleteQueuing(FramePolicy):
         if self.stage != "send" or self.current is None or self.current[0] != frame:
             return NO_ACTIONS
         acts: list[Action] = []
-        self.done(frame, acts)
+        self.done(frame, now, acts)
         return acts
 
-    def done(self, frame: int, acts: list[Action]) -> None:
+    def done(self, frame: int, now: float, acts: list[Action]) -> None:
         self.current, self.stage = None, ""
         acts.append(self.prune(frame))
-        self.next(acts)
+        self.next(now, acts)
 
 
-class IncompleteData(FramePolicy):
+class IncompleteData(_InOrder):
     """Output is never late: at the deadline a late frame is replaced by the fallback.
 
     Frames are taken in FSS order. A frame waits for its data, and for a worker still
@@ -459,10 +391,8 @@ class IncompleteData(FramePolicy):
 
     def __init__(self, settings: PolicySettings, book: FrameBook) -> None:
         super().__init__(settings, book)
-        self.queue: deque[tuple[int, float, float]] = deque()
         # current: f, due, fss, deadline, arrivals; stage "data" | "worker" | "run"
         self.current: tuple[int, float, float, float, dict[str, float]] | None = None
-        self.stage = ""
         self.worker: int | None = None  # frame the worker runs (maybe aborted)
         self.aborted: set[int] = set()
         period = settings.period
@@ -471,26 +401,9 @@ class IncompleteData(FramePolicy):
     def deadline(self, due: float) -> float:
         return due + self.after_due
 
-    def waits_for_arrivals(self) -> bool:
-        return self.stage == "data"
-
-    def backlog(self) -> int:
-        return len(self.queue)
-
-    def on_fss(self, t: int, due: float, fss: float) -> list[Action]:
-        self.queue.append((t, due, fss))
-        if self.current is not None:
-            return NO_ACTIONS
-        acts: list[Action] = []
-        self.next(fss, acts)
-        return acts
-
     def next(self, now: float, acts: list[Action]) -> None:
-        while self.current is None and self.queue:
-            t, due, fss = self.queue.popleft()
-            f = t - self.lag
-            if not self.book.due.is_due(f):
-                continue
+        while self.current is None and (turn := self.take()) is not None:
+            f, due, fss = turn
             deadline = self.deadline(due)
             status, arrivals = self.book.transfer_check(f, minimum=False)
             self.current = (f, due, fss, deadline, arrivals)
@@ -581,14 +494,3 @@ def make_policy(mode: ErrorMode, settings: PolicySettings, book: FrameBook) -> F
     if mode is ErrorMode.COMPLETE_QUEUING:
         return CompleteQueuing(settings, book)
     return DataMissing(settings, book)
-
-
-def describe(actions: list[Action]) -> list[tuple[Any, ...]]:
-    """Actions as short tuples (``("Drop", 3, "late_transfer")``), for tests and traces."""
-    out: list[tuple[Any, ...]] = []
-    for a in actions:
-        if isinstance(a, Drop | Discard):
-            out.append((type(a).__name__, a.frame, a.reason))
-        else:
-            out.append((type(a).__name__, a.frame))
-    return out

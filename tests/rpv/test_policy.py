@@ -25,28 +25,12 @@ import pytest
 from rpv_async.config import ErrorMode, build_plan, load_connection, loads_connection
 from rpv_async.config._models import OutputRef
 from rpv_async.node import Node
+from rpv_async.node import _actions as act
+from rpv_async.node._actions import Action, describe
 from rpv_async.node._book import DueFrames, FrameBook
 from rpv_async.node._links import FrameMeta, ReceivedFrame
 from rpv_async.node._liveness import PEER_STALLED
-from rpv_async.node._policy import (
-    FULL_FAIL,
-    FULL_WAIT,
-    Abandon,
-    Action,
-    Cancel,
-    Discard,
-    Drop,
-    FramePolicy,
-    KeepPrevious,
-    PolicySettings,
-    Prune,
-    Publish,
-    SendFallback,
-    Start,
-    WakeAt,
-    describe,
-    make_policy,
-)
+from rpv_async.node._policy import FramePolicy, PolicySettings, make_policy
 
 DATA = Path(__file__).parent / "data" / "node"
 RATE = 8
@@ -99,29 +83,29 @@ class Harness:
         self.verdicts[frame] = outcome
 
     def carry_out(self, a: Action) -> list[Action]:
-        if isinstance(a, Start):
+        if isinstance(a, act.Start):
             if self.buffers == 0:
                 return self.policy.on_no_buffer(a, self.now * P)
             self.buffers -= 1
             self.running.add(a.frame)
-        elif isinstance(a, Drop | Discard):
-            if isinstance(a, Discard):
+        elif isinstance(a, act.Drop | act.Discard):
+            if isinstance(a, act.Discard):
                 self.buffers += 1
             self.judge(a.frame, f"dropped:{a.reason}")
-        elif isinstance(a, Publish):
+        elif isinstance(a, act.Publish):
             self.buffers += 1  # the consumer releases it at once in this harness
             self.judge(a.frame, "processed")
             self.sent_at[a.frame] = self.now
             return self.policy.on_sent(a.frame, self.now * P)
-        elif isinstance(a, SendFallback):
+        elif isinstance(a, act.SendFallback):
             self.judge(a.frame, "incomplete")
             self.sent_at[a.frame] = self.now
-        elif isinstance(a, Prune):
+        elif isinstance(a, act.Prune):
             for name, k in self.policy.windows.items():
                 self.book.release_below(name, a.frame - k + 2, {}, {})
-        elif isinstance(a, WakeAt):
+        elif isinstance(a, act.WakeAt):
             self.timer = (a.frame, a.at / P)
-        elif isinstance(a, Abandon):
+        elif isinstance(a, act.Abandon):
             self.buffers += 1
         return []
 
@@ -270,7 +254,7 @@ def test_source_busy_drops_its_capture() -> None:
 
 
 def test_inline_task_is_never_busy() -> None:
-    # An inline call runs to its end inside the Start action: the policy never holds a
+    # An inline call runs to its end inside the act.Start action: the policy never holds a
     # frame behind it.
     h = pipeline(DM, inline=True)
     h.run([("arrive", 0, 0.5), ("fss", 0)])
@@ -314,16 +298,16 @@ def test_complete_queuing_starts_in_order_and_fails_when_full() -> None:
     assert h.policy.backlog() == 2
     h.done(0, 3.5)
     assert [a for a in h.trace if a[0] == "Start"] == [("Start", 0), ("Start", 1)]
-    assert all(a.if_full == FULL_WAIT for a in starts(h))  # backpressure: wait for one
+    assert all(a.if_full == act.FULL_WAIT for a in starts(h))  # backpressure: wait for one
     # on_full: error: the start asks the driver to fail when no buffer is free.
     strict = pipeline(CQ, on_full="error")
     strict.arrive(0, 0.5)
     strict.fss(0)
-    assert [a.if_full for a in starts(strict)] == [FULL_FAIL]
+    assert [a.if_full for a in starts(strict)] == [act.FULL_FAIL]
 
 
-def starts(h: Harness) -> list[Start]:
-    return [a for a in h.actions if isinstance(a, Start)]
+def starts(h: Harness) -> list[act.Start]:
+    return [a for a in h.actions if isinstance(a, act.Start)]
 
 
 def test_incomplete_data_actions_on_abort() -> None:
@@ -414,8 +398,8 @@ def test_peer_loss(minimum: bool, skip: str, verdict: str) -> None:
 
 
 def test_actions_are_frozen() -> None:
-    a = Drop(1, "late_transfer", 0.0)
+    a = act.Drop(1, "late_transfer", 0.0)
     with pytest.raises(AttributeError):
         a.frame = 2  # type: ignore[misc]
-    assert describe([a, Prune(1), Cancel(1), KeepPrevious(1)]) == [
+    assert describe([a, act.Prune(1), act.Cancel(1), act.KeepPrevious(1)]) == [
         ("Drop", 1, "late_transfer"), ("Prune", 1), ("Cancel", 1), ("KeepPrevious", 1)]

@@ -26,7 +26,6 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from rpv_async import wire
 from rpv_async._exceptions import HandshakeError, TransportError
 from rpv_async.channel import Endpoint, InputChannel, Link, LinkHandler, OutputChannel
 from rpv_async.channel import ReceivedFrame as ChannelFrame
@@ -43,7 +42,8 @@ __all__ = ["ChannelLinks"]
 
 log = logging.getLogger(__name__)
 
-MessageHandler = Callable[[int, "wire.AsyncMessage | wire.Control"], None]
+ControlHandler = Callable[[int, str, dict[str, Any]], None]
+AsyncHandler = Callable[[int, str, Any, float], None]
 
 
 class _Port:
@@ -104,12 +104,12 @@ class _Handler(LinkHandler):
             self.links.on_fss(link.peer_pc, t, due)
 
     def on_control(self, link: Link, kind: str, data: dict[str, Any]) -> None:
-        if link.peer_pc is not None:
-            self.links.on_message(link.peer_pc, wire.Control(kind, data))
+        if link.peer_pc is not None:  # straight on: the channel decoded the message once
+            self.links.on_control(link.peer_pc, kind, data)
 
     def on_async(self, link: Link, name: str, value: Any, ts: float) -> None:
         if link.peer_pc is not None:
-            self.links.on_message(link.peer_pc, wire.AsyncMessage(name, value, ts))
+            self.links.on_async(link.peer_pc, name, value, ts)
 
     def on_closed(self, link: Link, exc: BaseException | None) -> None:
         pc = link.peer_pc if link.peer_pc is not None else -1
@@ -136,14 +136,16 @@ class ChannelLinks:
     """All links of one node over :mod:`rpv_async.channel` (see the module docstring)."""
 
     def __init__(self, conn: Connection, plan: Plan, pc: int, secret: bytes, run_dir: str | None,
-                 *, on_message: MessageHandler, on_frame: Callable[[str, ReceivedFrame], None],
+                 *, on_control: ControlHandler, on_async: AsyncHandler,
+                 on_frame: Callable[[str, ReceivedFrame], None],
                  on_lost: Callable[[int, str], None],
                  on_fss: Callable[[int, int, float], None]) -> None:
         self.conn = conn
         self.plan = plan
         self.pc = pc
         self.run_dir = run_dir
-        self.on_message = on_message
+        self.on_control = on_control
+        self.on_async = on_async
         self.on_fss = on_fss
         self.on_frame = on_frame
         self.on_lost = on_lost

@@ -114,7 +114,7 @@ class Liveness:
     # -- the tick -----------------------------------------------------------------------
     def _tick(self) -> None:
         node = self.node
-        if node._stopping or (node._finish is not None and node._finish.done()):
+        if node.stopping or node.control.finished:
             self._timer = None
             return
         self._timer = node.loop.call_later(self.tick_s, self._tick)
@@ -201,7 +201,7 @@ class Liveness:
         loss = node.peer_loss
         if kind == "stalled":
             if loss.on_lost(pc, reason, skip=PEER_STALLED):
-                node._check_done()
+                node.control.check_done()
             return
         if not node.me.is_sync or not loss.gone(pc):
             return

@@ -168,7 +168,7 @@ class PeerLoss:
         for other in node.conn.nodes:
             if other != node.pc and not self.gone(other):
                 node.links.send_control(other, "abort", {"pc": node.pc, "reason": reason})
-        node._fail(reason)
+        node.fail(reason)
 
     def quorum_broken(self) -> str | None:
         """Sync PC: why the run cannot go on -- a node with ``min_sources`` whose sources

@@ -2,19 +2,19 @@
 
 One :class:`Node` runs one PC of a connection file. Its loops are children of one
 ``asyncio.TaskGroup``; the first that fails cancels the others and its exception becomes the
-node's :class:`~rpv_async.NodeFailed` reason.
+node's :class:`~rpv_async.NodeFailed` reason. The node wires its rooms together:
 
-* **FSM** (frame sync): receives FSS t (from the sync PC or its sync predecessors; duplicates
-  from several predecessors are dropped), forwards it to its successors at once, then tells
-  the DPM. On the sync PC the FSS comes from the :class:`~rpv_async.clock.VsyncClock`.
-* **DRM** (receive): frames arrive on the shared-memory channels
-  (:mod:`rpv_async.node._chlinks`) and are filed by frame number for the DPM as their
-  descriptor is decoded; stale ones are released at once (credit).
-* **DPM** (process): at FSS t it is due frame ``t - lag`` (lag from the plan); it runs the two
-  sync checks and the node's error mode (:mod:`rpv_async.node._modes`) and runs ``user`` in a
-  worker thread so receiving and sending go on meanwhile.
-* **DSM** (send): publishes the send buffers ``user`` wrote (they ARE the buffers, no copy) —
-  right away, or at the next FSS with ``overlap: true`` (sending t-1 while processing t).
+* **FSM** (:mod:`rpv_async.node._fsm`): receives FSS t, forwards it to its successors at
+  once, then tells the DPM. On the sync PC the FSS comes from the vertical-sync clock.
+* **DRM** (:mod:`rpv_async.node._chlinks`, :mod:`rpv_async.node._book`): frames arrive on
+  the shared-memory channels and are filed by frame number as their descriptor is decoded;
+  stale ones are released at once (credit).
+* **DPM and DSM**: the frame policy (:mod:`rpv_async.node._policy`, sans-I/O: events in,
+  actions out) decides; the driver (:mod:`rpv_async.node._dpm`) runs ``user`` in a worker
+  thread (or inline), publishes the send buffers ``user`` wrote (no copy) and keeps the
+  deadlines.
+* **Control** (:mod:`rpv_async.node._control`): start-up, completion and failure messages,
+  one handler per :class:`~rpv_async.wire.ControlKind`; async values.
 
 Start-up: every node connects to its peers and reports ``ready`` to the sync PC; when all have,
 the sync PC broadcasts an ``epoch`` a little in the future and FSS 0 is due then, so frame 0
@@ -34,33 +34,33 @@ import gc
 import logging
 import os
 import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from rpv_async import wire
 from rpv_async._exceptions import NodeFailed, RpvError, TaskError
-from rpv_async.clock import Clock, MonotonicClock, VsyncClock, monotonic_clock
+from rpv_async.clock import Clock, monotonic_clock
 from rpv_async.config import Connection, ErrorMode, Plan, build_plan
 from rpv_async.node._book import DueFrames, FrameBook
 from rpv_async.node._chlinks import ChannelLinks
+from rpv_async.node._control import ControlRoom
 from rpv_async.node._dpm import DpmDriver
+from rpv_async.node._fsm import FrameSync
 from rpv_async.node._liveness import PEER_STALLED, Liveness
 from rpv_async.node._peer_loss import PeerLoss
 from rpv_async.node._policy import PolicySettings, make_policy
+from rpv_async.node._report import NodeReport
 from rpv_async.node._task import (
     AsyncInputs,
-    AsyncValue,
     Inputs,
     Outputs,
     TaskDef,
     check_args,
-    decode_value,
     encode_value,
     resolve_task,
 )
-from rpv_async.node._verdict import CpuMeter, NodeCounters, Verdict, percentiles
+from rpv_async.node._verdict import CpuMeter, NodeCounters, Verdict
+from rpv_async.wire import ControlKind
 
 __all__ = ["Node", "NodeResult"]
 
@@ -68,6 +68,7 @@ log = logging.getLogger(__name__)
 
 #: ``0`` runs every task's ``user`` in the worker thread, even one declared ``inline``.
 INLINE_ENV = "RPV_INLINE"
+
 
 @dataclass
 class NodeResult:
@@ -96,9 +97,6 @@ class Node:
     """
 
     START_MARGIN_S = 0.15
-    #: Sync PC: seconds before each FSS deadline that the clock stops sleeping and spins on
-    #: the loop (bounded to 3 % of a period; see ``_clock_loop``). ``$RPV_EMIT_SPIN_MS``.
-    EMIT_SPIN_S = float(os.environ.get("RPV_EMIT_SPIN_MS", "1.0")) / 1000
 
     def __init__(self, conn: Connection, pc: int, *, secret: bytes, run_dir: str | None,
                  task: TaskDef | None = None, frames: int | None = None,
@@ -125,39 +123,23 @@ class Node:
         # A pure sync PC emits the FSS and is due no frame.
         idle = self.me.is_sync and self.task.user is None and not self.spec.outputs
         self.due = DueFrames(self.plan, pc, frames=self.frames, idle=idle)
+        self.due_frames = self.due.count()
         self.book = FrameBook(self.spec, self.due)  # DRM: frames received, frames skipped
+        self.control = ControlRoom(self)
+        self.fsm = FrameSync(self)
         self.links = ChannelLinks(
-            conn, self.plan, pc, secret, run_dir, on_message=self._on_message,
-            on_frame=self._on_frame, on_lost=self._on_lost, on_fss=self._on_fss)
-        self.async_values: dict[str, deque[AsyncValue]] = {
-            n: deque(maxlen=a.num) for n, a in self.spec.async_inputs.items()}
-        self.last_fss = -1
-        self.last_fss_at: float | None = None  # when FSS ``last_fss`` arrived (monotonic s)
-        # control state
-        self._ready: set[int] = set()
-        self._done: dict[int, dict[str, Any]] = {}
-        self._all_ready = asyncio.Event()
-        self._epoch: asyncio.Future[float] | None = None
-        self._finish: asyncio.Future[None] | None = None
+            conn, self.plan, pc, secret, run_dir, on_control=self.control.on_control,
+            on_async=self.control.on_async, on_frame=self._on_frame, on_lost=self._on_lost,
+            on_fss=self.fsm.on_fss)
         self._fatal: asyncio.Future[None] | None = None
         self._finished_frames = False
-        self._stopping = False
+        self.stopping = False
         self.executor = concurrent.futures.ThreadPoolExecutor(
             max_workers=1, thread_name_prefix=f"rpv-user-{pc}")
         self.state: Any = None
         self.inline = False  # decided at start-up (see _inline)
-        self._fss_yield = os.environ.get("RPV_FSS_YIELD", "1") != "0"  # see _fss
         self.cpu = CpuMeter()  # CPU seconds from the epoch to the last verdict
         self.post_result: dict[str, Any] | None = None
-        self.vsync: VsyncClock | None = None
-        self.due_frames = self.due.count()
-        self._processes = not idle
-        self._fps_mark = (time.monotonic(), 0)
-        self.async_delays: list[float] = []
-        self.fss_late: list[float] = []  # per FSS tick seen: arrival (emission) minus due, s
-        # Estimated (sync PC's clock - ours) and the round trip it was measured over, s.
-        self.clock_offset: float | None = 0.0 if self.me.is_sync else None
-        self.clock_rtt: float | None = None
         self.epoch: float | None = None
         self._stop_requested = asyncio.Event()
         self.finished_at: float | None = None
@@ -170,143 +152,71 @@ class Node:
         self.links.on_frame = self.dpm.on_frame  # the DRM files frames straight to the DPM
         # Frozen peers (no FSS, data or heartbeat for N frame times): _liveness.
         self.liveness = Liveness(self)
+        self.report = NodeReport(self)
         self._judged: set[int] = set()  # frames with a verdict (recent ones; see verdict)
         self._stall_since: float | None = None
 
-    # -- plan helpers -------------------------------------------------------------------
     @property
     def max_lag(self) -> int:
         return max(n.lag + int(n.overlap) for n in self.plan.nodes.values())
 
-    # -- FSM ----------------------------------------------------------------------------
-    def _fss(self, t: int, due: float) -> None:
-        if t <= self.last_fss:
-            return  # the same FSS from another predecessor
-        if 0 <= self.last_fss < t - 1 and self.peer_loss.current:
-            # Ticks lost while the FSS was re-routed around lost forwarders: judge their
-            # frames too (each due frame needs its verdict, or the run never completes).
-            log.warning("fss.gap pc=%d ticks=%d..%d", self.pc, self.last_fss + 1, t - 1)
-            for g in range(self.last_fss + 1, t):
-                self._fss(g, due - (t - g) * self.period)
-        self.last_fss = t
-        now = time.monotonic()
-        for pc in self.me.fss_to:
-            self.links.send_fss(pc, t, due)
-        for pc in self.peer_loss.extra_fss_to:  # sync PC: nodes whose forwarders are lost
-            self.links.send_fss(pc, t, due)
-        if self._fss_yield and self.me.fss_to:
-            # Unix-socket sends wake the reader with the "sync" hint: the kernel may queue
-            # it on our CPU, behind the work of this tick that we are about to do. Yielding
-            # once lets a successor queued here forward the FSS first; ~1 us when nothing
-            # else is runnable (an idle machine puts the reader on the idle CPU anyway).
-            # 4-stage pipeline at 30 fps, 3-deep arrival p50, loaded shared host: 0.80 and
-            # 0.86 ms with, 1.22 and 1.40 without (workers in threads); later, with inline
-            # built-ins, 0.76 and 0.62 with, 0.69 and 0.72 without: a gain under some
-            # loads, no loss seen. ``$RPV_FSS_YIELD=0`` turns it off.
-            os.sched_yield()
-        self.peer_loss.on_fss(t)
-        self.last_fss_at = now
-        self.fss_late.append(now - due)
-        self.dpm.send_point(t)
-        if not self._processes:  # a pure sync PC is due no frame: no DPM wake-up per FSS
-            return
-        # (An inline source's turn runs here, but not before the epoch: a restarted node
-        # learns its join frame from it.)
-        started = self._epoch is not None and self._epoch.done()
-        try:  # this runs in a link callback, which would only log the exception
-            self.dpm.turn(t, due, now, started=started)
-        except Exception as exc:
-            self._fail(_reason(exc))
+    @property
+    def last_fss(self) -> int:
+        return self.fsm.last_fss
 
-    async def _clock_loop(self) -> None:
-        """Sync PC only: emit FSS 0.. on the vertical-sync clock from the epoch."""
-        assert self._epoch is not None
-        epoch = await self._epoch
-        clock = self.clock
-        spin = min(self.EMIT_SPIN_S, 0.03 * self.period)
-        if clock is monotonic_clock and clock.spin_s < spin:
-            # Be awake and on a CPU before each deadline: on a loaded machine the wake-up of
-            # the timer thread and the loop is the p99 of emission lateness. Spin at most 3 %
-            # of a frame period (30 fps: the default 1 ms; high rates keep the shared 0.2 ms).
-            clock = MonotonicClock(spin_s=spin)
-        self.vsync = VsyncClock(self.rate, epoch, clock)
-        count = None if not self.frames else self.frames + self.max_lag
-        async for t, due in self.vsync.ticks(0, count):
-            self._fss(t, due)
-        log.info("fss.ended pc=%d ticks=%s", self.pc, count)
-
-    # -- DRM ----------------------------------------------------------------------------
     def _on_frame(self, input_name: str, frame: Any) -> None:
-        self.dpm.on_frame(input_name, frame)  # (replaced by dpm.on_frame once it exists)
+        self.dpm.on_frame(input_name, frame)  # (links call dpm.on_frame itself once it exists)
 
-    # -- control messages ---------------------------------------------------------------
-    def _on_fss(self, pc: int, t: int, due: float) -> None:
-        """FSS ``t`` from PC ``pc``, called as it is decoded (forwarded before anything else
-        of the tick happens)."""
-        if pc in self.me.fss_from or self.peer_loss.accepts_fss_from(pc):
-            self._fss(t, due)
+    def rejoin_at(self, join_fss: int) -> None:
+        """We restarted after a loss: due from the join FSS's frame on."""
+        self.due.join_frame = max(0, join_fss - self.me.lag)
+        self.due_frames = self.due.count()
+        log.warning("node.rejoining pc=%d frame=%d", self.pc, self.due.join_frame)
 
-    def _on_message(self, pc: int, ev: wire.AsyncMessage | wire.Control) -> None:
-        if isinstance(ev, wire.AsyncMessage):
-            value = AsyncValue(decode_value(ev.value), ev.ts, pc)
-            self.async_delays.append(time.monotonic() - ev.ts)
-            for name, aspec in self.spec.async_inputs.items():
-                if any(s.pc == pc and s.output == ev.name for s in aspec.sources):
-                    self.async_values[name].appendleft(value)
-            return
-        kind, data = ev.kind, ev.data
-        if kind == "ready":
-            self._ready.add(pc)
-            if "t0" in data:  # NTP-style: answer with our clock at receipt
-                self.links.send_control(pc, "clock", {"t0": data["t0"], "t1": time.monotonic()})
-            self._check_ready()
-            self.peer_loss.sync_rejoin(pc)  # a lost node that restarted: it joins now
-        elif kind == "clock":
-            # offset = sync clock - ours, assuming a symmetric path (NTP's estimate).
-            t2 = time.monotonic()
-            t0, t1 = float(data["t0"]), float(data["t1"])
-            self.clock_offset = t1 - (t0 + t2) / 2
-            self.clock_rtt = t2 - t0
-        elif kind == "epoch":
-            if self._epoch is not None and not self._epoch.done():
-                if "join_fss" in data:  # we restarted: due from the join FSS's frame on
-                    self.due.join_frame = max(0, int(data["join_fss"]) - self.me.lag)
-                    self.due_frames = self.due.count()
-                    log.warning("node.rejoining pc=%d frame=%d", self.pc, self.due.join_frame)
-                self._epoch.set_result(float(data["epoch"]))
-        elif kind == "rejoined":
-            self.peer_loss.on_rejoined(int(data["pc"]), int(data["frame"]))
-        elif kind == "skip":
-            for name, ispec in self.spec.inputs.items():
-                if any(s.pc == pc and s.output == data["output"] for s in ispec.sources):
-                    self.book.skip(name, int(data["frame"]), str(data.get("reason", "upstream")))
-                    self.dpm.wake()
-        elif kind == "done":
-            self._done[pc] = data
-            self._check_done()
-        elif kind == "finish":
-            if self._finish is not None and not self._finish.done():
-                self._finish.set_result(None)
-        elif kind == "failed":
-            reason = f"node {data.get('pc', pc)} failed: {data.get('reason')}"
-            if self.me.is_sync and self.peer_loss.on_lost(int(data.get("pc", pc)), reason):
-                self._check_done()  # an optional node: the others carry on
-                return
-            if self.me.is_sync:
-                for other in self.conn.nodes:
-                    if other not in (self.pc, pc):
-                        self.links.send_control(other, "abort", data)
-            self._fail(reason)
-        elif kind == "abort":
-            self._fail(f"node {data.get('pc')} failed: {data.get('reason')}")
-        elif kind in ("stalled", "resumed") and self.me.is_sync:
-            self.liveness.report(int(data["pc"]), kind, str(data.get("reason", "")))
+    # -- failures -----------------------------------------------------------------------
+    def fail(self, reason: str) -> None:
+        if self._fatal is not None and not self._fatal.done():
+            self._fatal.set_exception(NodeFailed(reason, node=self.pc))
+
+    def fail_with(self, exc: BaseException) -> None:
+        self.fail(_reason(exc))
 
     def fail_stalled(self, reason: str, *, since: float) -> None:
         """A required peer stalled (``_liveness``): frames due since ``since`` (monotonic s)
         are judged ``peer_stalled`` when the node fails, and the node fails."""
         self._stall_since = since
-        self._fail(reason)
+        self.fail(reason)
+
+    def _on_lost(self, pc: int, why: str) -> None:
+        if self.stopping or self.control.finished:
+            return
+        if self._finished_frames and pc != self.conn.cluster.sync and not self.me.is_sync:
+            return  # a peer that finished before us; the sync PC decides the outcome
+        if self.peer_loss.on_lost(pc, why):
+            self.control.check_done()  # an optional peer: degrade, do not wait for its done
+            return
+        if self._finished_frames and pc != self.conn.cluster.sync:
+            return
+        self.fail(why)
+
+    # -- verdicts -----------------------------------------------------------------------
+    def verdict(self, v: Verdict) -> None:
+        if self.liveness.stall_frames:
+            v.outcome = self.liveness.outcome(v.frame, v.outcome)
+        judged = self._judged
+        judged.add(v.frame)
+        if len(judged) > 4096:  # only the frames near the DPM's can still lack a verdict
+            floor = v.frame - 2048
+            self._judged = {f for f in judged if f >= floor}
+        self.counters.add(v)
+        if v.outcome.startswith("dropped:"):
+            log.debug("frame.dropped pc=%d frame=%d reason=%s", self.pc, v.frame,
+                      v.outcome.split(":", 1)[1])
+        if self.on_verdict is not None:
+            self.on_verdict(v)
+        if self.frames and self.counters.due >= self.due_frames:
+            self._finished_frames = True
+            self.all_verdicts.set()
 
     def judge_rest(self) -> None:
         """The node is failing: every due frame still without a verdict gets one —
@@ -326,40 +236,15 @@ class Node:
             stalled = self._stall_since is not None and self._stall_since <= due_at <= now
             self.verdict(Verdict(self.pc, f, f"dropped:{PEER_STALLED if stalled else 'cancelled'}"))
 
-    def _fail(self, reason: str) -> None:
-        if self._fatal is not None and not self._fatal.done():
-            self._fatal.set_exception(NodeFailed(reason, node=self.pc))
-
-    def _on_lost(self, pc: int, why: str) -> None:
-        if self._stopping or (self._finish is not None and self._finish.done()):
-            return
-        if self._finished_frames and pc != self.conn.cluster.sync and not self.me.is_sync:
-            return  # a peer that finished before us; the sync PC decides the outcome
-        if self.peer_loss.on_lost(pc, why):
-            self._check_done()  # an optional peer: degrade, and do not wait for its done
-            return
-        if self._finished_frames and pc != self.conn.cluster.sync:
-            return
-        self._fail(why)
-
-    def _check_ready(self) -> None:
-        if self.me.is_sync and self._ready >= set(self.conn.nodes):
-            self._all_ready.set()
-
-    def _check_done(self) -> None:
-        expected = set(self.conn.nodes) - self.peer_loss.gone_now()
-        if self.me.is_sync and set(self._done) >= expected:
-            for pc in self.conn.nodes:
-                if pc != self.pc:
-                    self.links.send_control(pc, "finish", {})
-            if self._finish is not None and not self._finish.done():
-                self._finish.set_result(None)
-
-    def _report_to_sync(self, kind: str, data: dict[str, Any]) -> None:
-        if self.me.is_sync:
-            self._on_message(self.pc, wire.Control(kind, data))
-        else:
-            self.links.send_control(self.conn.cluster.sync, kind, data)
+    def skip_downstream(self, frame: int, reason: str) -> None:
+        """Tell consumers that ``frame`` will never come from us (they stop waiting)."""
+        for name, oplan in self.me.outputs.items():
+            if oplan.is_async:
+                continue
+            for c in oplan.consumers:
+                if c.gets(frame):
+                    self.links.send_control(c.pc, ControlKind.SKIP,
+                                            {"output": name, "frame": frame, "reason": reason})
 
     # -- async data ---------------------------------------------------------------------
     def send_async(self, name: str, value: Any) -> None:
@@ -376,118 +261,18 @@ class Node:
             self.links.send_async(c.pc, name, payload, ts)
 
     def async_snapshot(self) -> AsyncInputs:
-        values: dict[str, Any] = {}
-        for name, aspec in self.spec.async_inputs.items():
-            q = self.async_values[name]
-            values[name] = (q[0] if q else None) if aspec.num == 1 else tuple(q)
-        return AsyncInputs(values)
+        return self.control.async_snapshot()
 
-    # -- verdicts and progress ----------------------------------------------------------
-    def verdict(self, v: Verdict) -> None:
-        if self.liveness.stall_frames:
-            v.outcome = self.liveness.outcome(v.frame, v.outcome)
-        judged = self._judged
-        judged.add(v.frame)
-        if len(judged) > 4096:  # only the frames near the DPM's can still lack a verdict
-            floor = v.frame - 2048
-            self._judged = {f for f in judged if f >= floor}
-        self.counters.add(v)
-        if v.outcome.startswith("dropped:"):
-            log.debug("frame.dropped pc=%d frame=%d reason=%s", self.pc, v.frame,
-                      v.outcome.split(":", 1)[1])
-        if self.on_verdict is not None:
-            self.on_verdict(v)
-        if self.frames and self.counters.due >= self.due_frames:
-            self._finished_frames = True
-            self.all_verdicts.set()
-
-    def skip_downstream(self, frame: int, reason: str) -> None:
-        """Tell consumers that ``frame`` will never come from us (they stop waiting)."""
-        for name, oplan in self.me.outputs.items():
-            if oplan.is_async:
-                continue
-            for c in oplan.consumers:
-                if c.gets(frame):
-                    self.links.send_control(c.pc, "skip", {"output": name, "frame": frame,
-                                                           "reason": reason})
-
+    # -- reports ------------------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
-        now = time.monotonic()
-        t0, n0 = self._fps_mark
-        n = self.counters.processed + self.counters.incomplete
-        fps = (n - n0) / (now - t0) if now > t0 else 0.0
-        self._fps_mark = (now, n)
-        recent = self.counters.latencies[-60:]
-        snap = {"pc": self.pc, "keyword": self.spec.keyword, "due": self.counters.due,
-                "processed": self.counters.processed, "incomplete": self.counters.incomplete,
-                "dropped": self.counters.dropped(), "fps": round(fps, 2),
-                "latency_ms": percentiles(recent)["p50"], "last_fss": self.last_fss}
-        if self.vsync is not None:
-            snap["fss_late_ms"] = percentiles(self.vsync.lateness[-200:])["p99"]
-        return snap
+        return self.report.snapshot()
 
     def summary(self) -> dict[str, Any]:
-        s: dict[str, Any] = {"pc": self.pc, "keyword": self.spec.keyword,
-                             "error_mode": str(self.mode), "lag": self.me.lag,
-                             **self.counters.summary(), "stale_frames": self.dpm.stale,
-                             "links": self.links.statistics()}
-        if self.me.is_sync and self.epoch is not None and self.finished_at is not None:
-            s["run_s"] = round(self.finished_at - self.epoch, 4)
-        if self.vsync is not None:
-            s["fss_ticks"] = len(self.vsync.lateness)
-            s["fss_lateness_ms"] = percentiles(self.vsync.lateness)
-        if self.clock_offset is not None:
-            s["clock_offset_ms"] = round(self.clock_offset * 1000, 4)
-            if self.clock_rtt is not None:
-                s["clock_rtt_ms"] = round(self.clock_rtt * 1000, 4)
-        if self.fss_late:
-            s["fss_received"] = len(self.fss_late)
-            s["fss_arrival_late_ms"] = percentiles(self.fss_late)
-        if self.async_delays:
-            s["async_received"] = len(self.async_delays)
-            s["async_delay_ms"] = percentiles(self.async_delays)
-        if self.post_result:
-            s["post"] = self.post_result
-        cpu = self.cpu.summary(max(self.counters.due, len(self.fss_late), 1))
-        if cpu is not None:
-            s["cpu"] = {**cpu, "inline_user": self.inline}
-        loss = self.peer_loss.summary()
-        if loss is not None:
-            s["peer_loss"] = loss
-        stalls = self.liveness.summary()
-        if stalls is not None:
-            s["liveness"] = stalls
-        return s
+        return self.report.summary()
 
     def statistics(self) -> dict[str, Any]:
         """Counters by reason, queue depths and link statistics (see :meth:`summary`)."""
-        return {**self.summary(),
-                "fss_queue": self.dpm.fss_queue.qsize() + self.dpm.policy.backlog()}
-
-    PROGRESS_S = 0.5  # seconds between progress snapshots
-
-    async def _progress_loop(self) -> None:
-        while True:
-            await asyncio.sleep(self.PROGRESS_S)
-            if self.on_progress is not None:
-                await asyncio.sleep(self._quiet_delay())
-                self.on_progress(self.snapshot())
-
-    def _quiet_delay(self) -> float:
-        """Seconds until the middle of a frame period, measured from the latest FSS this
-        node saw (the time furthest from any FSS), so a progress snapshot — and the launcher
-        process it wakes to read it — does not compete with the FSS chain or with the frame
-        work that starts at an FSS. 0 when the period is too short to have a quiet middle
-        (asyncio timers are ~1 ms coarse), so long (below 10 fps) that a collision is
-        unlikely and the wait would slow the reports, or before the first FSS."""
-        period = self.period
-        seen = self.last_fss_at
-        if seen is None or not 0.008 <= period <= 0.1:
-            return 0.0
-        delay = (0.5 * period - (time.monotonic() - seen)) % period
-        if delay < 0.001:  # at (or just past) the middle already: take the next one
-            delay += period
-        return min(delay, period)
+        return self.report.statistics()
 
     # -- running ------------------------------------------------------------------------
     async def run_in_worker(self, fn: Callable[..., Any], *args: Any) -> Any:
@@ -505,12 +290,11 @@ class Node:
             self._stop_requested.set()
             self._finished_frames = True  # peers stopping before us are not failures
             return
-        self._fail("interrupted")
+        self.fail("interrupted")
 
     async def run(self) -> NodeResult:
         self.loop = asyncio.get_running_loop()
-        self._epoch = self.loop.create_future()
-        self._finish = self.loop.create_future()
+        self.control.begin(self.loop)
         self._fatal = self.loop.create_future()
         self.all_verdicts = asyncio.Event()
         tg_clock: list[asyncio.Task[None]] = []
@@ -540,26 +324,27 @@ class Node:
                 # run scans only new objects (a full scan of ~10^5 objects stalls ~5 ms).
                 gc.collect()
                 gc.freeze()
-                self._report_to_sync("ready", {"pc": self.pc, "t0": time.monotonic()})
+                control = self.control
+                control.report_to_sync(ControlKind.READY,
+                                       {"pc": self.pc, "t0": time.monotonic()})
                 if self.me.is_sync:
-                    await self._race(self._all_ready.wait())
+                    await self._race(control.all_ready.wait())
                     epoch = time.monotonic() + max(self.START_MARGIN_S, 3 * self.period)
-                    for pc in self.conn.nodes:
-                        if pc != self.pc:
-                            self.links.send_control(pc, "epoch", {"epoch": epoch})
-                    self._epoch.set_result(epoch)
+                    control.broadcast(ControlKind.EPOCH, {"epoch": epoch})
+                    assert control.epoch is not None
+                    control.epoch.set_result(epoch)
                     self.epoch = epoch
                     self.liveness.start(epoch)
                     self.cpu.start()
-                    tg_clock.append(tg.create_task(self._clock_loop(), name="FSM-clock"))
+                    tg_clock.append(tg.create_task(self.fsm.clock_loop(), name="FSM-clock"))
                 else:
-                    self.epoch = await self._race(self._epoch)
+                    self.epoch = await self._race(control.epoch)
                     self.liveness.start(self.epoch)
                     self.cpu.start()
                     if self.frames and self.counters.due >= self.due_frames:
                         self._finished_frames = True  # rejoined after our last frame
                         self.all_verdicts.set()
-                progress = tg.create_task(self._progress_loop(), name="progress")
+                progress = tg.create_task(self.report.progress_loop(), name="progress")
                 dpm = tg.create_task(self.dpm.run(), name="DPM")
                 if self.frames:
                     await self._race(self.all_verdicts.wait())
@@ -575,31 +360,33 @@ class Node:
                 if self.task.post is not None:
                     self.post_result = await self._race(self.run_in_worker(
                         self._call, "post", self.task.post, self.state))
-                self._report_to_sync("done", self.summary())
-                await self._race(self._finish)
+                control.report_to_sync(ControlKind.DONE, self.summary())
+                await self._race(control.finish)
                 self.finished_at = time.monotonic()
                 if not self.due_frames:  # the sync PC: its work ends with the cluster's
                     self.cpu.stop()
-                self._stopping = True
+                self.stopping = True
                 for child in (progress, watcher, drm):
                     child.cancel()
         except BaseExceptionGroup as group:
             exc = _first_cause(group)
             reason = _reason(exc)
-            self._stopping = True
+            self.stopping = True
             self.liveness.stop()
             with contextlib.suppress(Exception):
                 self.judge_rest()
             with contextlib.suppress(Exception):
-                self._report_to_sync("failed", {"pc": self.pc, "reason": reason})
+                self.control.report_to_sync(ControlKind.FAILED,
+                                            {"pc": self.pc, "reason": reason})
                 await asyncio.sleep(0.05)  # let the report leave before the links close
             raise NodeFailed(reason, node=self.pc) from exc
         finally:
-            self._stopping = True
+            self.stopping = True
             self.liveness.stop()
             await self.links.close()
             self.executor.shutdown(wait=False, cancel_futures=True)
-        cluster = {int(pc): d for pc, d in self._done.items()} if self.me.is_sync else {}
+        cluster = ({int(pc): d for pc, d in self.control.done.items()} if self.me.is_sync
+                   else {})
         if self.on_progress is not None:
             self.on_progress(self.snapshot())
         return NodeResult(self.pc, self.spec.keyword, True, None, self.summary(), cluster)

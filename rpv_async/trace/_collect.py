@@ -27,7 +27,7 @@ class TraceCollector:
         # One host has one CLOCK_MONOTONIC: the offset is 0 exactly. The start-up handshake's
         # estimate errs by up to half its round trip, which start-up work stretches (18 ms
         # of "offset" measured between two processes of one host, RTT 37 ms).
-        offset = 0.0 if node.me.host == sync_host else (node.clock_offset or 0.0)
+        offset = 0.0 if node.me.host == sync_host else (node.control.clock_offset or 0.0)
         info = {
             "pc": node.pc, "keyword": node.spec.keyword, "lag": node.me.lag,
             "sync": node.me.is_sync,
@@ -39,4 +39,4 @@ class TraceCollector:
             "summary": {k: s.get(k) for k in ("due", "processed", "incomplete", "dropped",
                                                "queued", "stale_frames")},
         }
-        return node_document(info, self.verdicts, node.fss_late)
+        return node_document(info, self.verdicts, node.fsm.late)

@@ -134,6 +134,25 @@ class Kind(enum.IntEnum):
     CONTROL = 9
 
 
+class ControlKind(enum.StrEnum):
+    """The kinds of CONTROL message the runtime sends (``Control.kind``). A ``StrEnum``: on
+    the wire each is its string, and a decoded kind (a plain ``str``) looks one up."""
+
+    READY = "ready"  # a node is connected and warmed up (to the sync PC; NTP probe t0)
+    CLOCK = "clock"  # the sync PC's answer to the probe
+    EPOCH = "epoch"  # FSS 0's due time (and a restarted node's join FSS)
+    REJOINED = "rejoined"  # a lost optional node is back from a frame on
+    SKIP = "skip"  # a producer will never send a frame
+    DONE = "done"  # a node's last due frame is judged (its summary)
+    FINISH = "finish"  # every node is done: the run ends
+    FAILED = "failed"  # a node failed (to the sync PC)
+    ABORT = "abort"  # the sync PC: the run fails with that node's reason
+    STALLED = "stalled"  # an optional peer went silent (to the sync PC)
+    RESUMED = "resumed"  # ... and spoke again
+    HB = "hb"  # heartbeat (liveness)
+    REFUSED = "refused"  # a link was refused (channel layer)
+
+
 _KINDS = {k.value: k for k in Kind}
 _ALL_KINDS = frozenset(Kind)
 _FRAME = int(Kind.FRAME)

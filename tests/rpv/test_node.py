@@ -209,12 +209,12 @@ async def test_progress_snapshots_wait_for_the_middle_of_a_frame_period() -> Non
     conn = _load("two_node_small.yaml")  # 30 fps
     node = Node(conn, 1, secret=b"s", run_dir=None)
     try:
-        assert node._quiet_delay() == 0.0  # no FSS yet: report at once
+        assert node.report.quiet_delay() == 0.0  # no FSS yet: report at once
         period = node.period
         for since in (0.0, 0.004, 0.2 * period, 0.49 * period, 0.6 * period, 0.99 * period):
-            node.last_fss = 7
-            node.last_fss_at = time.monotonic() - since
-            delay = node._quiet_delay()
+            node.fsm.last_fss = 7
+            node.fsm.last_fss_at = time.monotonic() - since
+            delay = node.report.quiet_delay()
             # Lands at the middle of this period or the next: 0.5 period (+k periods) after
             # the FSS, within 2 ms for the time this code itself takes on a loaded machine.
             offset = (since + delay) % period

@@ -18,7 +18,7 @@ from collections import deque
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from rpv_async.node._task import AsyncInputs, AsyncValue, decode_value
+from rpv_async.node._task import AsyncInputs, AsyncValue, decode_value, encode_value
 from rpv_async.wire import ControlKind as K
 
 if TYPE_CHECKING:
@@ -50,6 +50,7 @@ class ControlRoom:
         self.async_values: dict[str, deque[AsyncValue]] = {
             n: deque(maxlen=a.num) for n, a in node.spec.async_inputs.items()}
         self.async_delays: list[float] = []
+        self.loop: asyncio.AbstractEventLoop | None = None
         self.handlers: dict[str, Handler] = {
             K.READY: self._ready, K.CLOCK: self._clock, K.EPOCH: self._epoch,
             K.REJOINED: self._rejoined, K.SKIP: self._skip, K.DONE: self._done,
@@ -60,6 +61,7 @@ class ControlRoom:
             self.handlers[K.RESUMED] = self._resumed
 
     def begin(self, loop: asyncio.AbstractEventLoop) -> None:
+        self.loop = loop
         self.epoch = loop.create_future()
         self.finish = loop.create_future()
 
@@ -155,6 +157,30 @@ class ControlRoom:
         self.node.liveness.report(int(data["pc"]), K.RESUMED, "")
 
     # -- messages out -------------------------------------------------------------------
+    def send_async(self, name: str, value: Any) -> None:
+        """Thread-safe: queue ``value`` on async output ``name`` (never blocks)."""
+        node = self.node
+        out = node.spec.outputs.get(name)
+        if out is None or not out.is_async:
+            raise KeyError(f"node {self.pc} has no async output {name!r}")
+        assert self.loop is not None
+        self.loop.call_soon_threadsafe(self._send_async_now, name, encode_value(value),
+                                       time.monotonic())
+
+    def _send_async_now(self, name: str, payload: Any, ts: float) -> None:
+        node = self.node
+        for c in node.me.outputs[name].consumers:
+            node.links.send_async(c.pc, name, payload, ts)
+
+    def skip_downstream(self, frame: int, reason: str) -> None:
+        """Tell consumers that ``frame`` will never come from us (they stop waiting)."""
+        for name, oplan in self.node.me.outputs.items():
+            if oplan.is_async:
+                continue
+            for c in oplan.consumers:
+                if c.gets(frame):
+                    self.send(c.pc, K.SKIP, {"output": name, "frame": frame, "reason": reason})
+
     def send(self, pc: int, kind: K, data: dict[str, Any] | None = None) -> None:
         self.node.links.send_control(pc, kind, data)
 

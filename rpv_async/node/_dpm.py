@@ -39,16 +39,7 @@ from rpv_async.node._policy import FramePolicy, IncompleteData
 from rpv_async.node._task import Inputs, Outputs
 from rpv_async.node._verdict import Verdict
 
-__all__ = ["DpmDriver", "DriverHost"]
-
-
-class DriverHost(Protocol):
-    """What the driver needs from its node (the node implements it)."""
-
-    def verdict(self, v: Verdict) -> None: ...
-    def skip_downstream(self, frame: int, reason: str) -> None: ...
-    def call_user(self, inputs: Inputs, outputs: Outputs) -> None: ...
-    def send_async(self, name: str, value: Any) -> None: ...
+__all__ = ["DpmDriver"]
 
 
 class OutputPort(Protocol):
@@ -85,12 +76,21 @@ class DpmDriver:
     """Runs one node's frame policy (see the module docstring)."""
 
     def __init__(self, policy: FramePolicy, book: FrameBook, outputs: Mapping[str, OutputPort],
-                 host: DriverHost, *, pc: int, spec: NodeSpec, period: float,
-                 executor: concurrent.futures.Executor, clock: Clock) -> None:
+                 *, pc: int, spec: NodeSpec, period: float,
+                 executor: concurrent.futures.Executor, clock: Clock,
+                 verdict: Callable[[Verdict], None],
+                 skip_downstream: Callable[[int, str], None],
+                 call_user: Callable[[Inputs, Outputs], None],
+                 send_async: Callable[[str, Any], None]) -> None:
         self.policy = policy
         self.book = book
         self.outputs = outputs
-        self.host = host
+        # What the driver does to the rest of the node: judge a frame, tell consumers one
+        # will not come, run user on one frame (any thread), send async data (any thread).
+        self.verdict = verdict
+        self.skip_downstream = skip_downstream
+        self.call_user = call_user
+        self.send_async = send_async
         self.pc = pc
         self.period = period
         self.executor = executor
@@ -241,10 +241,10 @@ class DpmDriver:
 
     def _user(self, job: _Job) -> None:
         outputs = Outputs(job.frame, {n: s.array for n, s in job.slots.items()},
-                          self.host.send_async, job.cancel)
+                          self.send_async, job.cancel)
         job.start = time.monotonic()
         try:
-            self.host.call_user(job.inputs, outputs)
+            self.call_user(job.inputs, outputs)
         finally:
             job.end = time.monotonic()
         job.skipped = outputs.skip_reason if outputs.skipped else None
@@ -273,9 +273,9 @@ class DpmDriver:
             self.book.release_below(name, a.frame - k + 2, self.in_use, self.deferred)
 
     def _drop(self, a: act.Drop) -> None:
-        self.host.verdict(Verdict(self.pc, a.frame, f"dropped:{a.reason}", a.fss,
+        self.verdict(Verdict(self.pc, a.frame, f"dropped:{a.reason}", a.fss,
                                   a.arrivals or {}))
-        self.host.skip_downstream(a.frame, a.reason)
+        self.skip_downstream(a.frame, a.reason)
 
     def _publish(self, a: act.Publish) -> list[Action] | None:
         job = self.jobs[a.frame]
@@ -353,7 +353,7 @@ class DpmDriver:
         for name, slot in job.slots.items():
             self.outputs[name].publish(slot, meta)
         queued = 0 if job.start is None else max(0, int((job.start - job.fss) / self.period))
-        self.host.verdict(Verdict(
+        self.verdict(Verdict(
             self.pc, job.frame, job.outcome, job.fss, job.arrivals, job.start, job.end,
             send, send - job.capture_ts if job.capture_ts else None, queued, time.monotonic()))
         if self.jobs.get(job.frame) is not job:

@@ -39,6 +39,8 @@ import math
 import time
 from typing import TYPE_CHECKING, Any
 
+from rpv_async.node._verdict import PEER_STALLED
+
 if TYPE_CHECKING:
     from rpv_async.node._service import Node
 
@@ -46,8 +48,6 @@ __all__ = ["PEER_STALLED", "Liveness"]
 
 log = logging.getLogger(__name__)
 
-#: Verdict / skip reason of a frame that could not be processed because a peer stalled.
-PEER_STALLED = "peer_stalled"
 #: Heartbeat and watch ticks per frame time. Two: a live peer that only heartbeats is silent
 #: at most half a frame time plus its scheduling delay (<= 30 ms measured here), well under
 #: the 2 frame times that make a stall; a stall is found within stall_frames + 1/2.

@@ -46,20 +46,18 @@ from rpv_async.node._chlinks import ChannelLinks
 from rpv_async.node._control import ControlRoom
 from rpv_async.node._dpm import DpmDriver
 from rpv_async.node._fsm import FrameSync
-from rpv_async.node._liveness import PEER_STALLED, Liveness
+from rpv_async.node._liveness import Liveness
 from rpv_async.node._peer_loss import PeerLoss
 from rpv_async.node._policy import PolicySettings, make_policy
 from rpv_async.node._report import NodeReport
 from rpv_async.node._task import (
-    AsyncInputs,
     Inputs,
     Outputs,
     TaskDef,
     check_args,
-    encode_value,
     resolve_task,
 )
-from rpv_async.node._verdict import CpuMeter, NodeCounters, Verdict
+from rpv_async.node._verdict import CpuMeter, Judge, NodeCounters, Verdict
 from rpv_async.wire import ControlKind
 
 __all__ = ["Node", "NodeResult"]
@@ -123,7 +121,6 @@ class Node:
         # A pure sync PC emits the FSS and is due no frame.
         idle = self.me.is_sync and self.task.user is None and not self.spec.outputs
         self.due = DueFrames(self.plan, pc, frames=self.frames, idle=idle)
-        self.due_frames = self.due.count()
         self.book = FrameBook(self.spec, self.due)  # DRM: frames received, frames skipped
         self.control = ControlRoom(self)
         self.fsm = FrameSync(self)
@@ -132,7 +129,6 @@ class Node:
             on_async=self.control.on_async, on_frame=self._on_frame, on_lost=self._on_lost,
             on_fss=self.fsm.on_fss)
         self._fatal: asyncio.Future[None] | None = None
-        self._finished_frames = False
         self.stopping = False
         self.executor = concurrent.futures.ThreadPoolExecutor(
             max_workers=1, thread_name_prefix=f"rpv-user-{pc}")
@@ -143,18 +139,20 @@ class Node:
         self.epoch: float | None = None
         self._stop_requested = asyncio.Event()
         self.finished_at: float | None = None
+        # Frozen peers (no FSS, data or heartbeat for N frame times): _liveness.
+        self.liveness = Liveness(self)
+        self.judge = Judge(pc, self.counters, self.due, lag=self.me.lag, period=self.period,
+                           on_verdict=on_verdict, outcome=self.liveness.outcome)
         # DPM and DSM: the frame policy decides, the driver carries it out (_policy, _dpm).
         policy = make_policy(self.mode, PolicySettings.of(self.me, self.spec, self.period),
                              self.book)
-        self.dpm = DpmDriver(policy, self.book, self.links.outputs, self, pc=pc,
-                             spec=self.spec, period=self.period, executor=self.executor,
-                             clock=clock)
+        self.dpm = DpmDriver(
+            policy, self.book, self.links.outputs, pc=pc, spec=self.spec, period=self.period,
+            executor=self.executor, clock=clock, verdict=self.judge.verdict,
+            skip_downstream=self.control.skip_downstream, call_user=self.call_user,
+            send_async=self.control.send_async)
         self.links.on_frame = self.dpm.on_frame  # the DRM files frames straight to the DPM
-        # Frozen peers (no FSS, data or heartbeat for N frame times): _liveness.
-        self.liveness = Liveness(self)
         self.report = NodeReport(self)
-        self._judged: set[int] = set()  # frames with a verdict (recent ones; see verdict)
-        self._stall_since: float | None = None
 
     @property
     def max_lag(self) -> int:
@@ -169,8 +167,7 @@ class Node:
 
     def rejoin_at(self, join_fss: int) -> None:
         """We restarted after a loss: due from the join FSS's frame on."""
-        self.due.join_frame = max(0, join_fss - self.me.lag)
-        self.due_frames = self.due.count()
+        self.judge.rejoin_at(max(0, join_fss - self.me.lag))
         log.warning("node.rejoining pc=%d frame=%d", self.pc, self.due.join_frame)
 
     # -- failures -----------------------------------------------------------------------
@@ -184,95 +181,31 @@ class Node:
     def fail_stalled(self, reason: str, *, since: float) -> None:
         """A required peer stalled (``_liveness``): frames due since ``since`` (monotonic s)
         are judged ``peer_stalled`` when the node fails, and the node fails."""
-        self._stall_since = since
+        self.judge.stall_since = since
         self.fail(reason)
 
     def _on_lost(self, pc: int, why: str) -> None:
         if self.stopping or self.control.finished:
             return
-        if self._finished_frames and pc != self.conn.cluster.sync and not self.me.is_sync:
+        if self.judge.finished and pc != self.conn.cluster.sync and not self.me.is_sync:
             return  # a peer that finished before us; the sync PC decides the outcome
         if self.peer_loss.on_lost(pc, why):
             self.control.check_done()  # an optional peer: degrade, do not wait for its done
             return
-        if self._finished_frames and pc != self.conn.cluster.sync:
+        if self.judge.finished and pc != self.conn.cluster.sync:
             return
         self.fail(why)
 
-    # -- verdicts -----------------------------------------------------------------------
+    # -- what the rest of the node calls ------------------------------------------------
     def verdict(self, v: Verdict) -> None:
-        if self.liveness.stall_frames:
-            v.outcome = self.liveness.outcome(v.frame, v.outcome)
-        judged = self._judged
-        judged.add(v.frame)
-        if len(judged) > 4096:  # only the frames near the DPM's can still lack a verdict
-            floor = v.frame - 2048
-            self._judged = {f for f in judged if f >= floor}
-        self.counters.add(v)
-        if v.outcome.startswith("dropped:"):
-            log.debug("frame.dropped pc=%d frame=%d reason=%s", self.pc, v.frame,
-                      v.outcome.split(":", 1)[1])
-        if self.on_verdict is not None:
-            self.on_verdict(v)
-        if self.frames and self.counters.due >= self.due_frames:
-            self._finished_frames = True
-            self.all_verdicts.set()
+        self.judge.verdict(v)
 
-    def judge_rest(self) -> None:
-        """The node is failing: every due frame still without a verdict gets one —
-        ``dropped:peer_stalled`` if it fell due while a required peer was stalled,
-        ``dropped:cancelled`` otherwise (the run stopped before its turn)."""
-        if self.epoch is None:
-            return
-        now = time.monotonic()
-        lag, period = self.me.lag, self.period
-        last = self.frames if self.frames else max(0, int((now - self.epoch) / period) - lag + 1)
-        first = max(self.due.join_frame, min(self._judged, default=0))
-        judged = self._judged
-        for f in range(first, last):
-            if f in judged or not self.due.is_due(f):
-                continue
-            due_at = self.epoch + (f + lag) * period
-            stalled = self._stall_since is not None and self._stall_since <= due_at <= now
-            self.verdict(Verdict(self.pc, f, f"dropped:{PEER_STALLED if stalled else 'cancelled'}"))
-
-    def skip_downstream(self, frame: int, reason: str) -> None:
-        """Tell consumers that ``frame`` will never come from us (they stop waiting)."""
-        for name, oplan in self.me.outputs.items():
-            if oplan.is_async:
-                continue
-            for c in oplan.consumers:
-                if c.gets(frame):
-                    self.links.send_control(c.pc, ControlKind.SKIP,
-                                            {"output": name, "frame": frame, "reason": reason})
-
-    # -- async data ---------------------------------------------------------------------
     def send_async(self, name: str, value: Any) -> None:
         """Thread-safe: queue ``value`` on async output ``name`` (never blocks)."""
-        out = self.spec.outputs.get(name)
-        if out is None or not out.is_async:
-            raise KeyError(f"node {self.pc} has no async output {name!r}")
-        ts = time.monotonic()
-        payload = encode_value(value)
-        self.loop.call_soon_threadsafe(self._send_async_now, name, payload, ts)
-
-    def _send_async_now(self, name: str, payload: Any, ts: float) -> None:
-        for c in self.me.outputs[name].consumers:
-            self.links.send_async(c.pc, name, payload, ts)
-
-    def async_snapshot(self) -> AsyncInputs:
-        return self.control.async_snapshot()
-
-    # -- reports ------------------------------------------------------------------------
-    def snapshot(self) -> dict[str, Any]:
-        return self.report.snapshot()
+        self.control.send_async(name, value)
 
     def summary(self) -> dict[str, Any]:
         return self.report.summary()
-
-    def statistics(self) -> dict[str, Any]:
-        """Counters by reason, queue depths and link statistics (see :meth:`summary`)."""
-        return self.report.statistics()
 
     # -- running ------------------------------------------------------------------------
     async def run_in_worker(self, fn: Callable[..., Any], *args: Any) -> Any:
@@ -288,7 +221,7 @@ class Node:
         """
         if not self.frames and not self._stop_requested.is_set():
             self._stop_requested.set()
-            self._finished_frames = True  # peers stopping before us are not failures
+            self.judge.finished = True  # peers stopping before us are not failures
             return
         self.fail("interrupted")
 
@@ -296,11 +229,8 @@ class Node:
         self.loop = asyncio.get_running_loop()
         self.control.begin(self.loop)
         self._fatal = self.loop.create_future()
-        self.all_verdicts = asyncio.Event()
         tg_clock: list[asyncio.Task[None]] = []
-        if self.due_frames == 0 and self.frames:
-            self._finished_frames = True
-            self.all_verdicts.set()
+        self.judge.check_finished()
         log.info("node.starting pc=%d keyword=%s mode=%s lag=%d", self.pc, self.spec.keyword,
                  self.mode, self.me.lag)
         try:
@@ -341,13 +271,11 @@ class Node:
                     self.epoch = await self._race(control.epoch)
                     self.liveness.start(self.epoch)
                     self.cpu.start()
-                    if self.frames and self.counters.due >= self.due_frames:
-                        self._finished_frames = True  # rejoined after our last frame
-                        self.all_verdicts.set()
+                    self.judge.check_finished()  # rejoined after our last frame?
                 progress = tg.create_task(self.report.progress_loop(), name="progress")
                 dpm = tg.create_task(self.dpm.run(), name="DPM")
                 if self.frames:
-                    await self._race(self.all_verdicts.wait())
+                    await self._race(self.judge.all_judged.wait())
                     await self._race(self.dpm.drain())
                     dpm.cancel()
                 else:
@@ -355,7 +283,7 @@ class Node:
                     dpm.cancel()
                     for child in tg_clock:
                         child.cancel()
-                if self.due_frames:
+                if self.judge.due_frames:
                     self.cpu.stop()
                 if self.task.post is not None:
                     self.post_result = await self._race(self.run_in_worker(
@@ -363,7 +291,7 @@ class Node:
                 control.report_to_sync(ControlKind.DONE, self.summary())
                 await self._race(control.finish)
                 self.finished_at = time.monotonic()
-                if not self.due_frames:  # the sync PC: its work ends with the cluster's
+                if not self.judge.due_frames:  # the sync PC: its work ends with the cluster's
                     self.cpu.stop()
                 self.stopping = True
                 for child in (progress, watcher, drm):
@@ -374,7 +302,7 @@ class Node:
             self.stopping = True
             self.liveness.stop()
             with contextlib.suppress(Exception):
-                self.judge_rest()
+                self.judge.judge_rest(self.epoch)
             with contextlib.suppress(Exception):
                 self.control.report_to_sync(ControlKind.FAILED,
                                             {"pc": self.pc, "reason": reason})
@@ -388,7 +316,7 @@ class Node:
         cluster = ({int(pc): d for pc, d in self.control.done.items()} if self.me.is_sync
                    else {})
         if self.on_progress is not None:
-            self.on_progress(self.snapshot())
+            self.on_progress(self.report.snapshot())
         return NodeResult(self.pc, self.spec.keyword, True, None, self.summary(), cluster)
 
     async def _watch_fatal(self) -> None:
@@ -419,7 +347,7 @@ class Node:
         """Run the task's ``user`` on one frame (worker or loop thread; DriverHost)."""
         user = self.task.user
         if user is not None:
-            self._call("user", user, inputs, outputs, self.async_snapshot(), self.state,
+            self._call("user", user, inputs, outputs, self.control.async_snapshot(), self.state,
                        frame=inputs.frame)
 
     def _warm_up(self) -> None:

@@ -200,7 +200,7 @@ async def test_due_frames_follow_round_robin_residues() -> None:
         assert [f for f in range(6) if node.due.produces(2, f)] == [0, 2, 4]
         assert [f for f in range(6) if node.due.produces(3, f)] == [1, 3, 5]
         assert all(node.due.produces(4, f) for f in range(6))
-        assert node.due_frames == 40
+        assert node.judge.due_frames == 40
     finally:
         node.executor.shutdown()
 

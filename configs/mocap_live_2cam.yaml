@@ -56,4 +56,4 @@ nodes:
       blobs: {from: [1.blobs, 2.blobs]}
       images: {from: [1.image, 2.image]}
     outputs:
-      views: {shape: [2, 6, 3], dtype: float32, async: true}
+      views: {shape: [2, 6, 6], dtype: float64, async: true}

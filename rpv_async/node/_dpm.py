@@ -319,15 +319,8 @@ class DpmDriver:
             self._drop(act.Drop(a.frame, "no_buffer", a.fss, a.arrivals))
             return
         job = self.jobs.get(a.frame) if a.aborted else None
-        for name, slot in slots.items():
-            if self.fallback is Fallback.PARTIAL and job is not None:
-                slot.array[...] = job.slots[name].array
-            elif self.fallback is Fallback.PREVIOUS and self.prev is not None:
-                slot.array[...] = self.prev[name]
-            elif self.fallback is Fallback.VALUE and self.fallback_value is not None:
-                slot.array[...] = self.fallback_value
-            else:
-                slot.array[...] = 0
+        _fill(slots, self.fallback, job.slots if job is not None else None, self.prev,
+              self.fallback_value)
         if job is not None:
             capture, hops = job.capture_ts, job.hops
         else:
@@ -375,3 +368,18 @@ class DpmDriver:
     def _give_back(self, slots: dict[str, WriteSlot]) -> None:
         for name, slot in slots.items():
             self.outputs[name].give_back(slot)
+
+
+def _fill(slots: dict[str, WriteSlot], fallback: Fallback, partial: dict[str, WriteSlot] | None,
+          prev: dict[str, np.ndarray[Any, Any]] | None, value: float | None) -> None:
+    """Write the fallback output: the aborted call's partial output, the previous frame's
+    result, the configured value, or zeros when the chosen one does not exist (yet)."""
+    for name, slot in slots.items():
+        if fallback is Fallback.PARTIAL and partial is not None:
+            slot.array[...] = partial[name].array
+        elif fallback is Fallback.PREVIOUS and prev is not None:
+            slot.array[...] = prev[name]
+        elif fallback is Fallback.VALUE and value is not None:
+            slot.array[...] = value
+        else:
+            slot.array[...] = 0

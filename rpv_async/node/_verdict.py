@@ -146,11 +146,8 @@ class Judge:
     def __init__(self, pc: int, counters: NodeCounters, due: DueFrames, *, lag: int,
                  period: float, on_verdict: Callable[[Verdict], None] | None,
                  outcome: Callable[[int, str], str]) -> None:
-        self.pc = pc
-        self.counters = counters
-        self.due = due
-        self.lag = lag
-        self.period = period
+        self.pc, self.counters, self.due = pc, counters, due
+        self.lag, self.period = lag, period  # when frame f fell due: epoch + (f + lag) period
         self.on_verdict = on_verdict
         self.outcome = outcome
         self.due_frames = due.count()

@@ -46,6 +46,7 @@ from rpv_async.node._chlinks import ChannelLinks
 from rpv_async.node._control import ControlRoom
 from rpv_async.node._dpm import DpmDriver
 from rpv_async.node._fsm import FrameSync
+from rpv_async.node._judge import Judge
 from rpv_async.node._liveness import Liveness
 from rpv_async.node._peer_loss import PeerLoss
 from rpv_async.node._policy import PolicySettings, make_policy
@@ -57,7 +58,7 @@ from rpv_async.node._task import (
     check_args,
     resolve_task,
 )
-from rpv_async.node._verdict import CpuMeter, Judge, NodeCounters, Verdict
+from rpv_async.node._verdict import CpuMeter, NodeCounters, Verdict
 from rpv_async.wire import ControlKind
 
 __all__ = ["Node", "NodeResult"]

@@ -25,22 +25,14 @@ The balance ``due == processed + incomplete + sum(dropped)`` holds per node by c
 
 from __future__ import annotations
 
-import asyncio
-import logging
 import math
 import resource
 import time
 from collections import Counter
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-if TYPE_CHECKING:
-    from rpv_async.node._book import DueFrames
-
-__all__ = ["CpuMeter", "Judge", "NodeCounters", "Verdict", "percentiles"]
-
-log = logging.getLogger(__name__)
+__all__ = ["PEER_STALLED", "CpuMeter", "NodeCounters", "Verdict", "percentiles"]
 
 #: Verdict / skip reason of a frame that could not be processed because a peer stalled.
 PEER_STALLED = "peer_stalled"
@@ -136,73 +128,6 @@ class NodeCounters:
             "balanced": self.check_balance(),
             "latency_ms": percentiles(self.latencies),
         }
-
-
-class Judge:
-    """Takes every verdict of one node: counts it, hands it to the trace hook, and notices
-    when the last due frame has one (``all_judged``). ``outcome``: a last word on each
-    outcome (liveness renames the drops a stalled peer caused)."""
-
-    def __init__(self, pc: int, counters: NodeCounters, due: DueFrames, *, lag: int,
-                 period: float, on_verdict: Callable[[Verdict], None] | None,
-                 outcome: Callable[[int, str], str]) -> None:
-        self.pc, self.counters, self.due = pc, counters, due
-        self.lag, self.period = lag, period  # when frame f fell due: epoch + (f + lag) period
-        self.on_verdict = on_verdict
-        self.outcome = outcome
-        self.due_frames = due.count()
-        self.finished = False  # every due frame judged (or the run was stopped)
-        self.all_judged = asyncio.Event()
-        self.stall_since: float | None = None  # a required peer stalled then (monotonic s)
-        self._judged: set[int] = set()  # frames with a verdict (recent ones)
-
-    def rejoin_at(self, join_frame: int) -> None:
-        self.due.join_frame = join_frame
-        self.due_frames = self.due.count()
-
-    def check_finished(self) -> None:
-        """Before the run (or on rejoining late): finished if nothing is left to judge."""
-        if self.due.frames and self.counters.due >= self.due_frames:
-            self.finish()
-
-    def finish(self) -> None:
-        self.finished = True
-        self.all_judged.set()
-
-    def verdict(self, v: Verdict) -> None:
-        v.outcome = self.outcome(v.frame, v.outcome)
-        judged = self._judged
-        judged.add(v.frame)
-        if len(judged) > 4096:  # only the frames near the DPM's can still lack a verdict
-            floor = v.frame - 2048
-            self._judged = {f for f in judged if f >= floor}
-        self.counters.add(v)
-        if v.outcome.startswith("dropped:"):
-            log.debug("frame.dropped pc=%d frame=%d reason=%s", self.pc, v.frame,
-                      v.outcome.split(":", 1)[1])
-        if self.on_verdict is not None:
-            self.on_verdict(v)
-        if self.due.frames and self.counters.due >= self.due_frames:
-            self.finish()
-
-    def judge_rest(self, epoch: float | None) -> None:
-        """The node is failing: every due frame still without a verdict gets one —
-        ``dropped:peer_stalled`` if it fell due while a required peer was stalled,
-        ``dropped:cancelled`` otherwise (the run stopped before its turn)."""
-        if epoch is None:
-            return
-        now = time.monotonic()
-        lag, period, frames = self.lag, self.period, self.due.frames
-        last = frames if frames else max(0, int((now - epoch) / period) - lag + 1)
-        first = max(self.due.join_frame, min(self._judged, default=0))
-        judged = self._judged
-        since = self.stall_since
-        for f in range(first, last):
-            if f in judged or not self.due.is_due(f):
-                continue
-            due_at = epoch + (f + lag) * period
-            stalled = since is not None and since <= due_at <= now
-            self.verdict(Verdict(self.pc, f, f"dropped:{PEER_STALLED if stalled else 'cancelled'}"))
 
 
 class CpuMeter:

@@ -1,7 +1,8 @@
 """The node service (DRM, DPM, DSM, FSM), the task API (``invoke``) and the task registry.
 
-See :mod:`rpv_async.node._service` for the node's life cycle, :mod:`rpv_async.node._modes`
-for the sync checks and error modes, and :mod:`rpv_async.node._task` for what ``user`` gets.
+See :mod:`rpv_async.node._service` for the node's life cycle, :mod:`rpv_async.node._policy`
+for the sync checks and error modes (a sans-I/O state machine; :mod:`rpv_async.node._dpm`
+carries out its actions), and :mod:`rpv_async.node._task` for what ``user`` gets.
 """
 
 from __future__ import annotations

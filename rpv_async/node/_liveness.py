@@ -40,6 +40,7 @@ import time
 from typing import TYPE_CHECKING, Any
 
 from rpv_async.node._verdict import PEER_STALLED
+from rpv_async.wire import ControlKind
 
 if TYPE_CHECKING:
     from rpv_async.node._service import Node
@@ -127,7 +128,7 @@ class Liveness:
                 tx[pc] = tx.get(pc, 0) + link.transport.bytes_sent
         for pc in self.feeds:
             if pc in tx and tx[pc] == self._tx.get(pc, -1) or pc not in self._tx:
-                node.links.send_control(pc, "hb")
+                node.links.send_control(pc, ControlKind.HB)
                 self.heartbeats += 1
             self._tx[pc] = tx.get(pc, 0)
         now = time.monotonic()
@@ -166,7 +167,7 @@ class Liveness:
         if pc in node.peer_loss.optional:
             self.report(pc, "stalled", reason)
             if not node.me.is_sync:
-                node.links.send_control(node.conn.cluster.sync, "stalled",
+                node.links.send_control(node.conn.cluster.sync, ControlKind.STALLED,
                                         {"pc": pc, "reason": reason})
             return
         self._failing[pc] = since  # fails after stall_fail_s unless it speaks again
@@ -193,7 +194,7 @@ class Liveness:
             if node.me.is_sync:
                 self.report(pc, "resumed", "")
             else:
-                node.links.send_control(node.conn.cluster.sync, "resumed", {"pc": pc})
+                node.links.send_control(node.conn.cluster.sync, ControlKind.RESUMED, {"pc": pc})
 
     def report(self, pc: int, kind: str, reason: str) -> None:
         """An optional ``pc`` stalled or resumed (seen here, or reported to the sync PC)."""
@@ -210,7 +211,7 @@ class Liveness:
         frame = node.last_fss + JOIN_AHEAD - node.plan.node(pc).lag
         for other in node.conn.nodes:
             if other not in (node.pc, pc):
-                node.links.send_control(other, "rejoined", {"pc": pc, "frame": frame})
+                node.links.send_control(other, ControlKind.REJOINED, {"pc": pc, "frame": frame})
         loss.on_rejoined(pc, frame)
 
     def outcome(self, frame: int, outcome: str) -> str:

@@ -41,6 +41,7 @@ from typing import TYPE_CHECKING, Any
 
 from rpv_async.config import ErrorMode
 from rpv_async.node._task import TaskDef
+from rpv_async.wire import ControlKind
 
 if TYPE_CHECKING:
     from rpv_async.node._service import Node
@@ -167,7 +168,7 @@ class PeerLoss:
         log.error("node.quorum_lost pc=%d reason=%s", node.pc, reason)
         for other in node.conn.nodes:
             if other != node.pc and not self.gone(other):
-                node.links.send_control(other, "abort", {"pc": node.pc, "reason": reason})
+                node.links.send_control(other, ControlKind.ABORT, {"pc": node.pc, "reason": reason})
         node.fail(reason)
 
     def quorum_broken(self) -> str | None:
@@ -197,10 +198,10 @@ class PeerLoss:
             return False
         join_fss = node.last_fss + JOIN_AHEAD
         frame = join_fss - node.plan.node(pc).lag
-        node.links.send_control(pc, "epoch", {"epoch": node.epoch, "join_fss": join_fss})
+        node.links.send_control(pc, ControlKind.EPOCH, {"epoch": node.epoch, "join_fss": join_fss})
         for other in node.conn.nodes:
             if other not in (node.pc, pc):
-                node.links.send_control(other, "rejoined", {"pc": pc, "frame": frame})
+                node.links.send_control(other, ControlKind.REJOINED, {"pc": pc, "frame": frame})
         self.on_rejoined(pc, frame)
         return True
 

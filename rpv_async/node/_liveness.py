@@ -200,7 +200,7 @@ class Liveness:
         """An optional ``pc`` stalled or resumed (seen here, or reported to the sync PC)."""
         node = self.node
         loss = node.peer_loss
-        if kind == "stalled":
+        if kind == ControlKind.STALLED:
             if loss.on_lost(pc, reason, skip=PEER_STALLED):
                 node.control.check_done()
             return

@@ -11,14 +11,32 @@ socket or a clock: releasing a frame calls the credit callback it was filed with
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Protocol
+
+from numpy.typing import NDArray
 
 from rpv_async import wire
-from rpv_async.config import NodeSpec, Plan
-from rpv_async.node._links import ReceivedFrame
+from rpv_async.channel import FrameMeta
+from rpv_async.config import NodeSpec, OutputRef, Plan
 from rpv_async.node._task import FrameWindow, Inputs
 
-__all__ = ["DueFrames", "FrameBook"]
+__all__ = ["DueFrames", "FrameBook", "Filed"]
+
+
+class Filed(Protocol):
+    """A complete frame as the book files it (the DRM's received frame is one): its
+    metadata, read-only array, the producer output it came from, when it became readable
+    (``time.monotonic()`` s), and ``release()``, which returns its credit."""
+
+    @property
+    def meta(self) -> FrameMeta: ...
+    @property
+    def array(self) -> NDArray[Any]: ...
+    @property
+    def source(self) -> OutputRef: ...
+    @property
+    def arrival(self) -> float: ...
+    def release(self) -> None: ...
 
 # Per sync input of a node, its edges' (modulus, residue): the frame filter of each edge.
 _Rules = tuple[tuple[tuple[int, int | None], ...], ...]
@@ -82,18 +100,18 @@ class FrameBook:
         self.sources = {name: ispec.sources for name, ispec in spec.inputs.items()}
         self.min_sources = spec.min_sources
         # input name -> frame number -> received frames (one per source)
-        self.store: dict[str, dict[int, list[ReceivedFrame]]] = {n: {} for n in spec.inputs}
+        self.store: dict[str, dict[int, list[Filed]]] = {n: {} for n in spec.inputs}
         # input name -> frame number -> why upstream will never send it
         self.skipped: dict[str, dict[int, str]] = {n: {} for n in spec.inputs}
 
-    def file(self, input_name: str, frame: ReceivedFrame) -> None:
+    def file(self, input_name: str, frame: Filed) -> None:
         self.store[input_name].setdefault(frame.meta.frame, []).append(frame)
 
     def skip(self, input_name: str, frame: int, reason: str) -> None:
         self.skipped[input_name][frame] = reason
 
-    def release_below(self, input_name: str, frame: int, in_use: dict[int, ReceivedFrame],
-                      deferred: dict[int, ReceivedFrame]) -> None:
+    def release_below(self, input_name: str, frame: int, in_use: dict[int, Filed],
+                      deferred: dict[int, Filed]) -> None:
         """Release every stored frame of ``input_name`` older than ``frame``; frames a
         running ``user`` call still reads (``in_use``) move to ``deferred`` instead."""
         frames = self.store[input_name]
@@ -136,7 +154,7 @@ class FrameBook:
         return status, arrivals
 
     # -- what user reads ------------------------------------------------------------------
-    def held_by(self, f: int, windows: dict[str, int]) -> list[ReceivedFrame]:
+    def held_by(self, f: int, windows: dict[str, int]) -> list[Filed]:
         """The stored frames a ``user`` call of frame ``f`` reads (its input windows)."""
         store = self.store
         return [rf for name, k in windows.items()
@@ -152,7 +170,7 @@ class FrameBook:
             frames = self.store[name]
 
             def pick(n: int, sources: tuple[Any, ...] = ispec.sources,
-                     frames: dict[int, list[ReceivedFrame]] = frames) -> Any:
+                     frames: dict[int, list[Filed]] = frames) -> Any:
                 by_src = {rf.source: rf for rf in frames.get(n, [])}
                 if len(sources) == 1:
                     rf = by_src.get(sources[0])

@@ -33,8 +33,8 @@ from rpv_async.clock import Clock
 from rpv_async.config import Fallback, NodeSpec
 from rpv_async.node import _actions as act
 from rpv_async.node._actions import FULL_FAIL, FULL_WAIT, Action
-from rpv_async.node._book import FrameBook
-from rpv_async.node._links import FrameMeta, ReceivedFrame, WriteSlot
+from rpv_async.node._book import Filed, FrameBook
+from rpv_async.node._links import FrameMeta, WriteSlot
 from rpv_async.node._policy import FramePolicy, IncompleteData
 from rpv_async.node._task import Inputs, Outputs
 from rpv_async.node._verdict import Verdict
@@ -69,7 +69,7 @@ class _Job:
     end: float | None = None
     skipped: str | None = None  # the task's skip reason
     outcome: str = "processed"
-    held: list[ReceivedFrame] = field(default_factory=list)  # inputs user reads (in_use)
+    held: list[Filed] = field(default_factory=list)  # inputs user reads (in_use)
 
 
 class DpmDriver:
@@ -107,8 +107,8 @@ class DpmDriver:
         self.send_queue: asyncio.Queue[_Job] = asyncio.Queue()
         self.jobs: dict[int, _Job] = {}
         # Frames a running user call reads: pruning defers their release until it returns.
-        self.in_use: dict[int, ReceivedFrame] = {}
-        self.deferred: dict[int, ReceivedFrame] = {}
+        self.in_use: dict[int, Filed] = {}
+        self.deferred: dict[int, Filed] = {}
         self.prev: dict[str, np.ndarray[Any, Any]] | None = None
         self.tg: asyncio.TaskGroup | None = None
         self.worker: asyncio.Task[None] | None = None
@@ -155,7 +155,7 @@ class DpmDriver:
         else:
             self.fss_queue.put_nowait((t, due, fss))
 
-    def on_frame(self, input_name: str, frame: ReceivedFrame) -> None:
+    def on_frame(self, input_name: str, frame: Filed) -> None:
         """The DRM filed a complete frame."""
         if self.policy.is_stale(input_name, frame.meta.frame):
             # A frame that arrived after its verdict: counted, never a second verdict.

@@ -15,20 +15,21 @@ at FSS f + 1, i.e. at time f + 1 (times are in frame times, 1 = 125 ms).
 
 from __future__ import annotations
 
-from dataclasses import replace
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
+from rpv_async.channel import FrameMeta
 from rpv_async.config import ErrorMode, build_plan, load_connection, loads_connection
 from rpv_async.config._models import OutputRef
 from rpv_async.node import Node
 from rpv_async.node import _actions as act
 from rpv_async.node._actions import Action, describe
 from rpv_async.node._book import DueFrames, FrameBook
-from rpv_async.node._links import FrameMeta, ReceivedFrame
 from rpv_async.node._liveness import PEER_STALLED
 from rpv_async.node._policy import FramePolicy, PolicySettings, make_policy
 
@@ -49,6 +50,20 @@ nodes:
     on_full: {on_full}
   3: {{keyword: rpv.sink, inputs: {{in: {{from: 2.out}}}}}}
 """
+
+
+@dataclass
+class Frame:
+    """A received frame as the book files it (``_book.Filed``): no channel behind it."""
+
+    meta: FrameMeta
+    array: np.ndarray[Any, Any]
+    source: OutputRef
+    arrival: float
+    on_release: Callable[[], None]
+
+    def release(self) -> None:
+        self.on_release()
 
 
 class Harness:
@@ -129,7 +144,7 @@ class Harness:
                input_name: str = "in") -> None:
         self.advance(at)
         src = source or self.book.sources[input_name][0]
-        rf = ReceivedFrame(FrameMeta(f, 0.0, [], 0), np.zeros(4, np.uint8), src, at * P,
+        rf = Frame(FrameMeta(f, 0.0, [], 0), np.zeros(4, np.uint8), src, at * P,
                            lambda: self.released.append(f))
         if self.policy.is_stale(input_name, f):
             rf.release()

@@ -10,16 +10,17 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import time
-from typing import Any
+from types import SimpleNamespace
+from typing import Any, cast
 
 import numpy as np
 
 from rpv_async import wire
+from rpv_async.channel import FrameMeta
 from rpv_async.clock import monotonic_clock
 from rpv_async.config import ErrorMode, build_plan, loads_connection
-from rpv_async.node._book import DueFrames, FrameBook
+from rpv_async.node._book import DueFrames, Filed, FrameBook
 from rpv_async.node._dpm import DpmDriver
-from rpv_async.node._links import FrameMeta, ReceivedFrame
 from rpv_async.node._policy import PolicySettings, make_policy
 from rpv_async.node._task import Inputs, Outputs
 from rpv_async.node._verdict import Verdict
@@ -88,9 +89,11 @@ class Rig:
 
     def arrive(self, f: int) -> None:
         src = self.book.sources["in"][0]
-        self.driver.on_frame("in", ReceivedFrame(
-            FrameMeta(f, time.monotonic(), [], 0), np.full(4, f, np.uint8), src,
-            time.monotonic(), lambda: self.released.append(f)))
+        frame = SimpleNamespace(meta=FrameMeta(f, time.monotonic(), [], 0),
+                                array=np.full(4, f, np.uint8), source=src,
+                                arrival=time.monotonic(),
+                                release=lambda: self.released.append(f))
+        self.driver.on_frame("in", cast(Filed, frame))
 
     def fss(self, f: int, due: float | None = None) -> None:
         t = f + 1

@@ -158,6 +158,9 @@ class _State:
     # (C, 2, 2) px per frame), newest last, for the feet predictions the trackers had.
     feet_history: list[tuple[int | None, int | None, NDArray[np.float64],
                              NDArray[np.float64] | None]] = field(default_factory=list)
+    # The last foot-model frame's offsets ((C, 2, 2) px, or None) and its frame number.
+    foot_offsets: NDArray[np.float64] | None = None
+    foot_frame: int | None = None
 
 
 class Integrator:
@@ -189,6 +192,10 @@ class Integrator:
         foot_model: correct the trackers' feet for where a silhouette foot point lies off
             the foot point in each view (:func:`mocap.fusion.foot_offsets`, needs
             ``model``): fuse, fit the figure, move the feet, fuse again (beyond the paper).
+        foot_model_every: run the foot model on one frame in this many (by frame number);
+            the frames between reuse its offsets (the offsets follow the slowly changing
+            pose: a frame's staleness moved the studio's feet by <1 mm, module docs), which
+            halves its cost at 2.
         views_lag: integrated frames between a :meth:`predicted_views` and the trackers'
             use of it, for the foot model (0: the next frame's trackers use it, as
             :class:`Pipeline` does; the cluster's integration node: its lag behind the
@@ -226,6 +233,7 @@ class Integrator:
         torso_from_head: bool = True,
         max_drift: float | None = 0.15,
         foot_model: bool = True,
+        foot_model_every: int = 1,
         doubtful_views: bool = True,
         max_pan_rate: float | None = 30.0,
         views_lag: int = 0,
@@ -255,6 +263,9 @@ class Integrator:
             else None
         self.max_drift = max_drift
         self.foot_model = foot_model and model is not None
+        if int(foot_model_every) < 1:
+            raise ValueError(f"Integrator: foot_model_every must be >= 1, got {foot_model_every}")
+        self.foot_model_every = int(foot_model_every)
         self.doubtful_views = doubtful_views
         self.max_pan_rate = max_pan_rate
         self.views_lag = int(views_lag)
@@ -416,10 +427,20 @@ class Integrator:
                 doubtful=doubtful_views, confidence=weights,
                 labels=self.labels, **extra)
 
-        fused = fuse(obs, ok, doubt)
+        stale = self._stale_foot_offsets(int(frame))
+        if stale is None:
+            fused = fuse(obs, ok, doubt)
+        else:
+            # Between two foot-model frames: the last one's offsets move the feet before
+            # this frame's only fusion pass (whose feet labels are then searched on the
+            # corrected feet, as a foot-model frame's second pass does).
+            moved, ok2, doubt2 = feet_moved(obs, ok, doubt, stale, np.zeros(c, dtype=bool))
+            fused = fuse(moved, ok2, doubt2)
         clock.lap("fuse")
-        if self.foot_model:
+        if stale is None and self.foot_model:
             offsets = self._foot_offsets(fused, prior, int(frame))
+            self._state.foot_offsets = offsets
+            self._state.foot_frame = int(frame)
             if offsets is not None:
                 # Fused again with the feet moved: the corrected feet may settle their
                 # labels and outlier views differently (re-fitting only the feet with the
@@ -428,10 +449,7 @@ class Integrator:
                 # keep the first pass's labels (half the cost of relabelling).
                 hands = fused.swapped[:, 0]
                 moved, ok2, doubt2 = feet_moved(obs, ok, doubt, offsets, hands)
-                again = fuse(moved, ok2, doubt2, relabel=(1,))
-                swapped = again.swapped.copy()
-                swapped[:, 0] = hands
-                fused = dataclasses.replace(again, swapped=swapped)
+                fused = self._refuse_feet(fused, fuse, moved, ok2, doubt2, prior)
             clock.lap("foot_model")
         is_measured = np.asarray(fused.method >= Method.PAIR, dtype=bool)
         measured = np.where(is_measured[:, None], fused.points, np.nan)
@@ -477,6 +495,45 @@ class Integrator:
             joints=joints,
             compute_s=_time.perf_counter() - start,
         )
+
+    def _stale_foot_offsets(self, frame: int) -> NDArray[np.float64] | None:
+        """The last foot-model frame's offsets when ``frame`` is between two foot-model
+        frames (``foot_model_every``), else None (this frame runs the foot model, or none)."""
+        state = self._state
+        if not self.foot_model or self.foot_model_every == 1 or state.foot_offsets is None \
+                or state.foot_frame is None:
+            return None
+        return state.foot_offsets if 0 < frame - state.foot_frame < self.foot_model_every \
+            else None
+
+    @staticmethod
+    def _refuse_feet(fused: Any, fuse: Any, moved: NDArray[np.float64], ok: NDArray[np.bool_],
+                     doubt: NDArray[np.bool_] | None, prior: NDArray[np.float64]) -> Any:
+        """The first pass ``fused`` with the feet fused again from ``moved`` (the foot
+        model's corrected observations, hands relabelled as the first pass did).
+
+        Only the feet are reconstructed again: every other point's observations, masks and
+        labels are the first pass's, and fusion is per point, so they would come out the
+        same (checked on the studio replay: equal to the last bit). The torso keeps its
+        views only when there is no predicted torso, for the feet's orientation cue
+        (:func:`mocap.fusion.fix_left_right`)."""
+        keep = np.zeros(N_POINTS, dtype=bool)
+        keep[_LEFT_FOOT:_RIGHT_FOOT + 1] = True
+        keep[0] = not np.isfinite(prior[0]).all()
+        again = fuse(moved, ok & keep, None if doubt is None else doubt & keep, relabel=(1,))
+        feet = slice(_LEFT_FOOT, _RIGHT_FOOT + 1)
+        points, method = fused.points.copy(), fused.method.copy()
+        n_views, used = fused.n_views.copy(), fused.used.copy()
+        error_px, ray_gap = fused.error_px.copy(), fused.ray_gap.copy()
+        points[feet], method[feet], n_views[feet] = again.points[feet], again.method[feet], \
+            again.n_views[feet]
+        used[:, feet], error_px[feet], ray_gap[feet] = again.used[:, feet], \
+            again.error_px[feet], again.ray_gap[feet]
+        swapped = fused.swapped.copy()
+        swapped[:, 1] = again.swapped[:, 1]
+        return dataclasses.replace(again, points=points, method=method, n_views=n_views,
+                                   used=used, error_px=error_px, ray_gap=ray_gap,
+                                   swapped=swapped)
 
     def _foot_offsets(self, fused: Any, prior: NDArray[np.float64], frame: int) -> Any:
         """Where each camera's silhouette foot points lie off the foot points, ``(C, 2, 2)``

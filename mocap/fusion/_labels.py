@@ -267,6 +267,10 @@ def _best_combinations(
     call; ``xy`` are ``uv`` undistorted (the candidates only rearrange them)."""
     if not jobs:
         return {}
+    out = _labels_as_given(group, uv, xy, jobs)
+    jobs = {q: cams for q, cams in jobs.items() if q not in out}
+    if not jobs:
+        return out
     c = uv.shape[0]
     blocks_uv: list[NDArray[np.float64]] = []
     blocks_xy: list[NDArray[np.float64]] = []
@@ -289,7 +293,6 @@ def _best_combinations(
                             undistorted=np.concatenate(blocks_xy, axis=1))
     err_all = np.where(tri.used, tri.errors, 0.0) ** 2
     finite_all: NDArray[np.bool_] = np.asarray(np.isfinite(tri.points).all(axis=1))
-    out: dict[int, tuple[NDArray[np.bool_], NDArray[np.float64]]] = {}
     for q, cams, combos, s0, h in spans:
         err = err_all[:, s0:s0 + 2 * h]
         fin = finite_all[s0:s0 + 2 * h]
@@ -303,6 +306,35 @@ def _best_combinations(
             best = 0
         pts = tri.points[s0:s0 + 2 * h]
         out[q] = (combos[best].copy(), np.stack([pts[best], pts[h + best]]))
+    return out
+
+
+def _labels_as_given(
+    group: CameraGroup, uv: NDArray[np.float64], xy: NDArray[np.float64],
+    jobs: dict[int, NDArray[np.int64]],
+) -> dict[int, tuple[NDArray[np.bool_], NDArray[np.float64]]]:
+    """The jobs of :func:`_best_combinations` whose search cannot relabel, answered
+    without it: a relabel needs a gain of more than ``_MIN_GAIN_PX2`` per camera over the
+    labels as given (row 0), so when row 0's own cost is no more than that, no combination
+    can win and row 0 (keep every label) is the answer. Row 0 of every job is one small
+    triangulation; on the studio that settles nearly every frame, so the 2^(n-1)
+    candidates are triangulated only for a view that really is off."""
+    c = uv.shape[0]
+    order = list(jobs)
+    cand_uv = np.full((c, 2 * len(order), 2), np.nan)
+    cand_xy = np.full((c, 2 * len(order), 2), np.nan)
+    for k, q in enumerate(order):
+        cams, pair = jobs[q], list(LEFT_RIGHT_PAIRS[q])
+        cand_uv[cams, 2 * k:2 * k + 2] = uv[cams][:, pair]
+        cand_xy[cams, 2 * k:2 * k + 2] = xy[cams][:, pair]
+    tri = triangulate_views(group, cand_uv, undistorted=cand_xy)
+    err = (np.where(tri.used, tri.errors, 0.0) ** 2).sum(axis=0)  # (2 * jobs,)
+    finite: NDArray[np.bool_] = np.asarray(np.isfinite(tri.points).all(axis=1), dtype=bool)
+    out: dict[int, tuple[NDArray[np.bool_], NDArray[np.float64]]] = {}
+    for k, q in enumerate(order):
+        cost = float(err[2 * k] + err[2 * k + 1])
+        if finite[2 * k] and finite[2 * k + 1] and cost <= _MIN_GAIN_PX2 * len(jobs[q]):
+            out[q] = (np.zeros(len(jobs[q]), dtype=bool), tri.points[2 * k:2 * k + 2].copy())
     return out
 
 

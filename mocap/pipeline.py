@@ -159,9 +159,6 @@ class _State:
     # (C, 2, 2) px per frame), newest last, for the feet predictions the trackers had.
     feet_history: list[tuple[int | None, int | None, NDArray[np.float64],
                              NDArray[np.float64] | None]] = field(default_factory=list)
-    # The last foot-model frame's offsets ((C, 2, 2) px, or None) and its frame number.
-    foot_offsets: NDArray[np.float64] | None = None
-    foot_frame: int | None = None
 
 
 class Integrator:
@@ -193,10 +190,6 @@ class Integrator:
         foot_model: correct the trackers' feet for where a silhouette foot point lies off
             the foot point in each view (:func:`mocap.fusion.foot_offsets`, needs
             ``model``): fuse, fit the figure, move the feet, fuse again (beyond the paper).
-        foot_model_every: run the foot model on one frame in this many (by frame number);
-            the frames between reuse its offsets (the offsets follow the slowly changing
-            pose: a frame's staleness moved the studio's feet by <1 mm, module docs), which
-            halves its cost at 2.
         views_lag: integrated frames between a :meth:`predicted_views` and the trackers'
             use of it, for the foot model (0: the next frame's trackers use it, as
             :class:`Pipeline` does; the cluster's integration node: its lag behind the
@@ -234,7 +227,6 @@ class Integrator:
         torso_from_head: bool = True,
         max_drift: float | None = 0.15,
         foot_model: bool = True,
-        foot_model_every: int = 1,
         doubtful_views: bool = True,
         max_pan_rate: float | None = 30.0,
         views_lag: int = 0,
@@ -264,9 +256,6 @@ class Integrator:
             else None
         self.max_drift = max_drift
         self.foot_model = foot_model and model is not None
-        if int(foot_model_every) < 1:
-            raise ValueError(f"Integrator: foot_model_every must be >= 1, got {foot_model_every}")
-        self.foot_model_every = int(foot_model_every)
         self.doubtful_views = doubtful_views
         self.max_pan_rate = max_pan_rate
         self.views_lag = int(views_lag)
@@ -428,20 +417,10 @@ class Integrator:
                 doubtful=doubtful_views, confidence=weights,
                 labels=self.labels, **extra)
 
-        stale = self._stale_foot_offsets(int(frame))
-        if stale is None:
-            fused = fuse(obs, ok, doubt)
-        else:
-            # Between two foot-model frames: the last one's offsets move the feet before
-            # this frame's only fusion pass (whose feet labels are then searched on the
-            # corrected feet, as a foot-model frame's second pass does).
-            moved, ok2, doubt2 = feet_moved(obs, ok, doubt, stale, np.zeros(c, dtype=bool))
-            fused = fuse(moved, ok2, doubt2)
+        fused = fuse(obs, ok, doubt)
         clock.lap("fuse")
-        if stale is None and self.foot_model:
+        if self.foot_model:
             offsets = self._foot_offsets(fused, prior, int(frame))
-            self._state.foot_offsets = offsets
-            self._state.foot_frame = int(frame)
             if offsets is not None:
                 # Fused again with the feet moved: the corrected feet may settle their
                 # labels and outlier views differently (re-fitting only the feet with the
@@ -496,16 +475,6 @@ class Integrator:
             joints=joints,
             compute_s=_time.perf_counter() - start,
         )
-
-    def _stale_foot_offsets(self, frame: int) -> NDArray[np.float64] | None:
-        """The last foot-model frame's offsets when ``frame`` is between two foot-model
-        frames (``foot_model_every``), else None (this frame runs the foot model, or none)."""
-        state = self._state
-        if not self.foot_model or self.foot_model_every == 1 or state.foot_offsets is None \
-                or state.foot_frame is None:
-            return None
-        return state.foot_offsets if 0 < frame - state.foot_frame < self.foot_model_every \
-            else None
 
     @staticmethod
     def _refuse_feet(fused: Any, fuse: Any, moved: NDArray[np.float64], ok: NDArray[np.bool_],

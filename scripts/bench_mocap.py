@@ -166,7 +166,6 @@ def bench_accuracy(args: argparse.Namespace) -> dict[str, Any]:
               flush=True)
         runs.append(run_motion(motion, args.cameras, frames, args.seed, args.mode,
                                foot_model=not args.no_foot_model,
-                               foot_model_every=args.foot_model_every,
                                doubtful_views=not args.no_doubtful_views))
         bar.update(motion=motion)
     bar.close()
@@ -177,7 +176,6 @@ def bench_accuracy(args: argparse.Namespace) -> dict[str, Any]:
         "cameras": args.cameras,
         "mode": args.mode,
         "foot_model": not args.no_foot_model,
-        "foot_model_every": args.foot_model_every,
         "doubtful_views": not args.no_doubtful_views,
         "seed": args.seed,
         "frames": {r["motion"]: len(r["results"]) for r in runs},
@@ -494,9 +492,6 @@ def main() -> int:
     p.add_argument("--mode", choices=("nview", "pair"), default="nview")
     p.add_argument("--no-foot-model", action="store_true",
                    help="integrator without the silhouette foot model (mocap.fusion.foot_offsets)")
-    p.add_argument("--foot-model-every", type=int, default=1, metavar="N",
-                   help="offline: the foot model on one frame in N, the others reuse its "
-                        "offsets (Integrator foot_model_every; the live configs set their own)")
     p.add_argument("--no-doubtful-views", action="store_true",
                    help="integrator without the doubtful-view fallback of fuse_points")
     p.add_argument("--no-cluster", action="store_true", help="skip the live cluster runs")

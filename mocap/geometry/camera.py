@@ -408,6 +408,13 @@ class CameraGroup:
         self._centers = np.stack([c.center for c in self.cameras])  # (C, 3)
         for arr in (self._K, self._dist, self._R, self._t, self._Rt, self._centers):
             arr.setflags(write=False)
+        # Per-frame paths run on a few dozen points, where each numpy call's overhead is
+        # the cost: no distortion pass for lenses without distortion (OpenCV's model is
+        # then the identity, to the bit), and K's entries as (C, 1) columns, sliced once.
+        self._distorted = bool(np.any(self._dist))
+        self._fx, self._skew, self._cx, self._fy, self._cy = (
+            np.ascontiguousarray(self._K[:, i, j][:, None])
+            for i, j in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2)))
 
     # sequence protocol
     def __len__(self) -> int:
@@ -461,22 +468,26 @@ class CameraGroup:
         with np.errstate(divide="ignore", invalid="ignore"):
             xy = xc[..., :2] / z[..., None]
         xy[~(z > 0)] = np.nan
-        xy_d = distort_normalized(xy, self._dist[:, None, :])
+        xy_d = distort_normalized(xy, self._dist[:, None, :]) if self._distorted else xy
         return self._normalized_to_pixels(xy_d)
 
     def _normalized_to_pixels(self, xy_d: F64) -> F64:
-        K = self._K
-        u = K[:, None, 0, 0] * xy_d[..., 0] + K[:, None, 0, 1] * xy_d[..., 1] + K[:, None, 0, 2]
-        v = K[:, None, 1, 1] * xy_d[..., 1] + K[:, None, 1, 2]
-        return np.stack([u, v], axis=-1)
+        x, y = xy_d[..., 0], xy_d[..., 1]
+        out = np.empty(xy_d.shape)
+        out[..., 0] = self._fx * x + self._skew * y + self._cx
+        out[..., 1] = self._fy * y + self._cy
+        return out
 
     def undistort_points(self, uv: ArrayLike) -> F64:
         """Pixels (C, N, 2) → undistorted normalised coordinates (C, N, 2); NaN stays NaN."""
         arr = self._check_uv(uv)
-        K = self._K
-        y_d = (arr[..., 1] - K[:, None, 1, 2]) / K[:, None, 1, 1]
-        x_d = (arr[..., 0] - K[:, None, 0, 2] - K[:, None, 0, 1] * y_d) / K[:, None, 0, 0]
-        return undistort_normalized(np.stack([x_d, y_d], axis=-1), self._dist[:, None, :])
+        out = np.empty(arr.shape)
+        y_d = out[..., 1]
+        np.divide(arr[..., 1] - self._cy, self._fy, out=y_d)
+        out[..., 0] = (arr[..., 0] - self._cx - self._skew * y_d) / self._fx
+        if not self._distorted:
+            return out
+        return undistort_normalized(out, self._dist[:, None, :])
 
     def rays(self, uv: ArrayLike) -> tuple[F64, F64]:
         """Pixels (C, N, 2) → world rays ``(origins, directions)``, each (C, N, 3)."""

@@ -101,7 +101,7 @@ def foot_offsets(
     uv = group.project(world)  # (C, J + 2, 2)
     depth = group.depth(world)  # (C, J + 2)
     j = len(pos)
-    focal = np.array([0.5 * (float(cam.K[0, 0]) + float(cam.K[1, 1])) for cam in group])
+    focal = _focal(group)
     # Pixel radius of each part at the mean depth of its ends, as a camera images a limb.
     seg_depth = depth[:, table.seg_ends].sum(axis=2)  # (C, S)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -124,27 +124,44 @@ def foot_offsets(
         his = np.ceil(flat.max(axis=1) + r_max) + 2
         los[:, 1] = np.maximum(los[:, 1], his[:, 1] - np.ceil(_BAND * person) - 4)
     windows = (his - los).tolist()
-    for ci in np.flatnonzero(usable).tolist():
-        ends = all_ends[ci]  # (4, 2, 2)
-        r_px = leg_r[ci]
-        lo = los[ci]
+    cams = [ci for ci in np.flatnonzero(usable).tolist()
+            if 0 < int(windows[ci][0]) + 1 <= _MAX_WINDOW
+            and 0 < int(windows[ci][1]) + 1 <= _MAX_WINDOW]
+    if not cams:
+        return out
+    # Every camera's leg ends in window pixels (fixed point) and widths in one pass each.
+    fixed_all = np.rint((all_ends[cams] - los[cams][:, None, None, :]) * _ONE).astype(
+        np.int64).tolist()
+    thick_all = np.maximum(1, np.rint(2.0 * leg_r[cams])).astype(np.int64).tolist()
+    foot_uv = uv[:, j:]
+    # NaN predictions stay NaN: a tracker without one falls back on its own rule (at the
+    # start: facing the camera, the left foot on the image's right), and so does
+    # feet_with_doubt here.
+    pred_all = foot_uv if predicted_uv is None else np.asarray(predicted_uv, np.float64)
+    shifted = pred_all - los[:, None, :]
+    for ci, fixed, thick in zip(cams, fixed_all, thick_all, strict=True):
         width, height = int(windows[ci][0]) + 1, int(windows[ci][1]) + 1
-        if not (0 < width <= _MAX_WINDOW and 0 < height <= _MAX_WINDOW):
-            continue
         legs = np.zeros((2, height, width), np.uint8)
-        fixed = np.rint((ends - lo) * _ONE).astype(np.int64).tolist()
-        thick = np.maximum(1, np.rint(2.0 * r_px)).astype(np.int64).tolist()
         for k, ((pa, pb), t) in enumerate(zip(fixed, thick, strict=True)):
             cv2.line(legs[k // 2], tuple(pa), tuple(pb), 255, t, cv2.LINE_8, _SHIFT)
-        mask = legs[0] | legs[1]
-        foot_uv = uv[ci, j:]
-        # NaN predictions stay NaN: a tracker without one falls back on its own rule (at
-        # the start: facing the camera, the left foot on the image's right), and so does
-        # feet_with_doubt here.
-        pred = foot_uv if predicted_uv is None else np.asarray(predicted_uv[ci], np.float64)
-        found, _, _, _ = feet_with_doubt(mask, pred - lo, float(person[ci]))
-        out[ci] = found + lo - foot_uv
+        found, _, _, _ = feet_with_doubt(legs[0] | legs[1], shifted[ci], float(person[ci]))
+        out[ci] = found + los[ci] - foot_uv[ci]
     return out
+
+
+_FOCAL: dict[int, tuple[CameraGroup, NDArray[np.float64]]] = {}
+
+
+def _focal(group: CameraGroup) -> NDArray[np.float64]:
+    """``(C,)`` each camera's mean focal length (px), gathered once per group object."""
+    cached = _FOCAL.get(id(group))
+    if cached is not None and cached[0] is group:
+        return cached[1]
+    focal = np.array([0.5 * (float(cam.K[0, 0]) + float(cam.K[1, 1])) for cam in group])
+    if len(_FOCAL) > 8:
+        _FOCAL.clear()
+    _FOCAL[id(group)] = (group, focal)
+    return focal
 
 
 class _Tables(NamedTuple):

@@ -159,7 +159,9 @@ def _outer_basis(P: F64) -> F64:
     ``P1 P1^T + P2 P2^T``. Cached per array (the integrator's group passes the same one
     every frame); a changed array is recomputed."""
     cached = _BASIS.get(id(P))
-    if cached is not None and cached[0] is P and np.array_equal(cached[1], P):
+    # A read-only array owning its data (a CameraGroup's) cannot have changed unnoticed.
+    frozen = not P.flags.writeable and P.base is None
+    if cached is not None and cached[0] is P and (frozen or np.array_equal(cached[1], P)):
         return cached[2]
     p1, p2, p3 = P[:, 0], P[:, 1], P[:, 2]
 
@@ -323,6 +325,21 @@ class Triangulation:
             return np.where(count > 0, total / count, np.nan)
 
 
+_SCALES: dict[int, tuple[CameraGroup, float]] = {}
+
+
+def _scene_scale(group: CameraGroup) -> float:
+    """``1 + max |camera centre coordinate|`` (metres), once per group object."""
+    cached = _SCALES.get(id(group))
+    if cached is not None and cached[0] is group:
+        return cached[1]
+    scale = 1.0 + float(np.max(np.abs(group.centers)))
+    if len(_SCALES) > 16:
+        _SCALES.clear()
+    _SCALES[id(group)] = (group, scale)
+    return scale
+
+
 def _solve(group: CameraGroup, xy: F64, uv: F64, use: Bool, weights: F64 | None = None
            ) -> tuple[F64, F64, Bool, Bool]:
     """DLT on the views in ``use``; returns points, errors (C,N), behind, at_infinity."""
@@ -331,7 +348,7 @@ def _solve(group: CameraGroup, xy: F64, uv: F64, use: Bool, weights: F64 | None 
     w = Xh[:, 3]
     # Homogeneous w ~ 0: the views' rays meet at infinity (parallel). The scale of the
     # camera centres sets what "small" means: |X| would exceed ~1e6 scene sizes.
-    scale = 1.0 + float(np.max(np.abs(group.centers)))
+    scale = _scene_scale(group)
     at_inf = np.abs(w) * 1e6 * scale < np.linalg.norm(Xh[:, :3], axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
         X = Xh[:, :3] / w[:, None]

@@ -193,6 +193,14 @@ def fuse_points(
         weights = np.clip(np.nan_to_num(weights, nan=0.0), 0.05, 1.0)
     # Undistorted once for the labelling and every N-view round (None: not needed).
     xy: NDArray[np.float64] | None = None
+    # The N-view's first round on the labels as given goes into the labelling's own
+    # triangulation (one call for both, mocap.fusion._labels); kept unless it relabels.
+    first: Any = None
+    first_cols: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+    if mode == "nview" and weights is None and labels == "pairs":
+        xy = group.undistort_points(obs)
+        keep = ok[:, :, None]
+        first_cols = (np.where(keep, obs, np.nan), np.where(keep, xy, np.nan))
     if fix_labels and p == N_POINTS:
         if labels == "body" and 1 in relabel:
             # Every point found takes part in the labelling, the doubtful ones too (with
@@ -204,8 +212,10 @@ def fuse_points(
             ok = _relabelled(ok.astype(np.float64), swapped) > 0.5
         elif labels in ("pairs", "body"):
             fixed = fix_left_right(group, obs, ok, predicted=pred, pairs=relabel,
-                                   undistorted=group.undistort_points(obs))
+                                   undistorted=group.undistort_points(obs) if xy is None
+                                   else xy, extra=first_cols)
             obs, ok, swapped, xy = fixed.uv, fixed.ok, fixed.swapped, fixed.xy
+            first = None if swapped.any() else fixed.extra
         else:
             raise ValueError(f"labels: expected 'pairs' or 'body', got {labels!r}")
         if weights is not None:
@@ -219,7 +229,7 @@ def fuse_points(
     if mode == "nview":
         if xy is None:
             xy = group.undistort_points(obs)
-        X, views, worst = _nview(group, obs, ok, max_reprojection_px, weights, xy)
+        X, views, worst = _nview(group, obs, ok, max_reprojection_px, weights, xy, first)
         accepted = np.isfinite(X).all(axis=1)
         points[accepted] = X[accepted]
         used[:, accepted] = views[:, accepted]
@@ -278,10 +288,13 @@ def _nview(
     max_error: float,
     weights: NDArray[np.float64] | None = None,
     xy: NDArray[np.float64] | None = None,
+    first: Any = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]]:
     """N-view DLT per point over the views in ``ok`` (C, P), dropping each point's worst view
     while its error is over ``max_error`` and more than two views remain. ``weights`` (C, P)
-    weight the views' DLT rows; ``xy`` is ``obs`` undistorted when the caller has it.
+    weight the views' DLT rows; ``xy`` is ``obs`` undistorted when the caller has it;
+    ``first``: ``(points (P, 3), errors (C, P), used (C, P))``, the first round's
+    triangulation of every point over ``ok``, when the caller has made it.
 
     Returns ``(points (P, 3), views used (C, P), worst error (P,))``; a point never accepted
     is NaN with no views.
@@ -293,20 +306,26 @@ def _nview(
     pending = use.sum(axis=0) >= 2
     if xy is None:
         xy = group.undistort_points(obs) if pending.any() else obs  # once, not per round
-    for _ in range(c - 1):
+    for round_ in range(c - 1):
         if not pending.any():
             break
         cols = np.flatnonzero(pending)
-        keep = use[:, cols, None]
-        masked = np.where(keep, obs[:, cols], np.nan)
-        tri = triangulate_views(group, masked, undistorted=np.where(keep, xy[:, cols], np.nan),
-                                weights=None if weights is None else weights[:, cols])
-        err = np.where(tri.used, tri.errors, -np.inf)
+        if round_ == 0 and first is not None:
+            tri_points, tri_errors, tri_used = first[0][cols], first[1][:, cols], \
+                first[2][:, cols]
+        else:
+            keep = use[:, cols, None]
+            masked = np.where(keep, obs[:, cols], np.nan)
+            tri = triangulate_views(group, masked,
+                                    undistorted=np.where(keep, xy[:, cols], np.nan),
+                                    weights=None if weights is None else weights[:, cols])
+            tri_points, tri_errors, tri_used = tri.points, tri.errors, tri.used
+        err = np.where(tri_used, tri_errors, -np.inf)
         worst_view = np.argmax(err, axis=0)
         worst_err = err[worst_view, np.arange(len(cols))]
-        finite = np.isfinite(tri.points).all(axis=1)
+        finite = np.isfinite(tri_points).all(axis=1)
         accept = finite & (worst_err <= max_error)
-        points[cols[accept]] = tri.points[accept]
+        points[cols[accept]] = tri_points[accept]
         worst[cols[accept]] = worst_err[accept]
         # Drop the worst view of the rejected points that still have three or more views.
         retry = ~accept & (use[:, cols].sum(axis=0) > 2)

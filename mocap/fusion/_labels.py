@@ -71,12 +71,15 @@ class LabelFix:
         swapped: ``(C, len(pairs))`` bool, which cameras had a pair's labels exchanged.
         xy: ``(C, P, 2)`` the undistorted normalised coordinates of ``uv`` (relabelled
             too), or None.
+        extra: ``fix_left_right(extra=...)``'s columns triangulated: ``(points (M, 3),
+            errors (C, M), used (C, M))``, or None.
     """
 
     uv: NDArray[np.float64]
     ok: NDArray[np.bool_]
     swapped: NDArray[np.bool_]
     xy: NDArray[np.float64] | None = None
+    extra: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]] | None = None
 
 
 def fix_left_right(
@@ -90,6 +93,7 @@ def fix_left_right(
     overrule_feet: bool = True,
     pairs: tuple[int, ...] = (0, 1),
     undistorted: NDArray[np.float64] | None = None,
+    extra: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
 ) -> LabelFix:
     """Make the left/right labels of hands and feet consistent across cameras (module
     docstring). Points are in ``POINT_NAMES`` order (P = 6).
@@ -113,6 +117,9 @@ def fix_left_right(
             are left as labelled (e.g. hands already made consistent in an earlier pass).
         undistorted: ``(C, 6, 2)`` ``group.undistort_points(uv)`` when the caller has them
             (:func:`mocap.fusion.fuse_points` undistorts once per call for everything).
+        extra: ``(uv (C, M, 2), undistorted (C, M, 2))`` more points for the label check's
+            triangulation to solve in the same call (``fuse_points``: its first N-view
+            round on the labels as given); returned as ``LabelFix.extra``.
 
     Returns:
         :class:`LabelFix` (copies; the inputs are not modified).
@@ -130,7 +137,7 @@ def fix_left_right(
     jobs = {q: np.flatnonzero(out_ok[:, a] & out_ok[:, b])[:_MAX_CAMERAS]
             for q, (a, b) in enumerate(LEFT_RIGHT_PAIRS) if q in pairs}
     jobs = {q: cams for q, cams in jobs.items() if len(cams) >= 2}
-    searched = _best_combinations(group, out_uv, out_xy, jobs)
+    searched, solved = _best_combinations(group, out_uv, out_xy, jobs, extra)
     # Feet first: their orientation cue needs only the torso; the hands' needs the feet.
     for q in (1, 0):
         if q not in pairs:
@@ -175,7 +182,7 @@ def fix_left_right(
                     arr[cam, k] = np.nan
                 out_ok[cam, other], out_ok[cam, k] = True, False
                 swapped[cam, q] = True
-    return LabelFix(out_uv, out_ok, swapped, out_xy)
+    return LabelFix(out_uv, out_ok, swapped, out_xy, solved)
 
 
 # Evidence of a (left, right) labelling: positive = as labelled, negative = mirrored; None
@@ -261,17 +268,21 @@ def _combinations(n: int) -> NDArray[np.bool_]:
 def _best_combinations(
     group: CameraGroup, uv: NDArray[np.float64], xy: NDArray[np.float64],
     jobs: dict[int, NDArray[np.int64]],
-) -> dict[int, tuple[NDArray[np.bool_], NDArray[np.float64]]]:
+    extra: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
+) -> tuple[dict[int, tuple[NDArray[np.bool_], NDArray[np.float64]]],
+           tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]] | None]:
     """Per pair ``q`` of ``jobs`` (its cameras that see both points): the swap-or-keep
     combination over those cameras (first fixed) with the least total reprojection error,
     and its two points ``(2, 3)`` (a, b). Every pair's candidates are triangulated in one
-    call; ``xy`` are ``uv`` undistorted (the candidates only rearrange them)."""
-    if not jobs:
-        return {}
-    out = _labels_as_given(group, uv, xy, jobs)
+    call; ``xy`` are ``uv`` undistorted (the candidates only rearrange them). ``extra``
+    (``(uv, undistorted)`` of M more points) are solved with the labels as given, and
+    returned second as ``(points, errors, used)`` (None without them)."""
+    if not jobs and extra is None:
+        return {}, None
+    out, solved = _labels_as_given(group, uv, xy, jobs, extra)
     jobs = {q: cams for q, cams in jobs.items() if q not in out}
     if not jobs:
-        return out
+        return out, solved
     c = uv.shape[0]
     blocks_uv: list[NDArray[np.float64]] = []
     blocks_xy: list[NDArray[np.float64]] = []
@@ -307,36 +318,45 @@ def _best_combinations(
             best = 0
         pts = tri.points[s0:s0 + 2 * h]
         out[q] = (combos[best].copy(), np.stack([pts[best], pts[h + best]]))
-    return out
+    return out, solved
 
 
 def _labels_as_given(
     group: CameraGroup, uv: NDArray[np.float64], xy: NDArray[np.float64],
     jobs: dict[int, NDArray[np.int64]],
-) -> dict[int, tuple[NDArray[np.bool_], NDArray[np.float64]]]:
+    extra: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
+) -> tuple[dict[int, tuple[NDArray[np.bool_], NDArray[np.float64]]],
+           tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]] | None]:
     """The jobs of :func:`_best_combinations` whose search cannot relabel, answered
     without it: a relabel needs a gain of more than ``_MIN_GAIN_PX2`` per camera over the
     labels as given (row 0), so when row 0's own cost is no more than that, no combination
     can win and row 0 (keep every label) is the answer. Row 0 of every job is one small
     triangulation; on the studio that settles nearly every frame, so the 2^(n-1)
-    candidates are triangulated only for a view that really is off."""
+    candidates are triangulated only for a view that really is off. ``extra`` points
+    (``(uv, undistorted)``, M of them) are solved in the same call, first, and returned
+    as ``(points, errors, used)``."""
     c = uv.shape[0]
     order = list(jobs)
-    cand_uv = np.full((c, 2 * len(order), 2), np.nan)
-    cand_xy = np.full((c, 2 * len(order), 2), np.nan)
+    m = 0 if extra is None else extra[0].shape[1]
+    cand_uv = np.full((c, m + 2 * len(order), 2), np.nan)
+    cand_xy = np.full((c, m + 2 * len(order), 2), np.nan)
+    if extra is not None:
+        cand_uv[:, :m], cand_xy[:, :m] = extra
     for k, q in enumerate(order):
         cams, pair = jobs[q], list(LEFT_RIGHT_PAIRS[q])
-        cand_uv[cams, 2 * k:2 * k + 2] = uv[cams][:, pair]
-        cand_xy[cams, 2 * k:2 * k + 2] = xy[cams][:, pair]
+        cand_uv[cams, m + 2 * k:m + 2 * k + 2] = uv[cams][:, pair]
+        cand_xy[cams, m + 2 * k:m + 2 * k + 2] = xy[cams][:, pair]
     tri = triangulate_views(group, cand_uv, undistorted=cand_xy)
-    err = (np.where(tri.used, tri.errors, 0.0) ** 2).sum(axis=0)  # (2 * jobs,)
+    solved = None if extra is None else (tri.points[:m], tri.errors[:, :m], tri.used[:, :m])
+    err = (np.where(tri.used, tri.errors, 0.0) ** 2).sum(axis=0)  # (M + 2 * jobs,)
     finite: NDArray[np.bool_] = np.asarray(np.isfinite(tri.points).all(axis=1), dtype=bool)
     out: dict[int, tuple[NDArray[np.bool_], NDArray[np.float64]]] = {}
     for k, q in enumerate(order):
-        cost = float(err[2 * k] + err[2 * k + 1])
-        if finite[2 * k] and finite[2 * k + 1] and cost <= _MIN_GAIN_PX2 * len(jobs[q]):
-            out[q] = (np.zeros(len(jobs[q]), dtype=bool), tri.points[2 * k:2 * k + 2].copy())
-    return out
+        i = m + 2 * k
+        cost = float(err[i] + err[i + 1])
+        if finite[i] and finite[i + 1] and cost <= _MIN_GAIN_PX2 * len(jobs[q]):
+            out[q] = (np.zeros(len(jobs[q]), dtype=bool), tri.points[i:i + 2].copy())
+    return out, solved
 
 
 def _orient(

@@ -69,10 +69,10 @@ nodes:
       mosaic_every: 3       # every 3rd frame, played at 10 fps
       mosaic_mode: deferred # kept during the run, composed and encoded after it (~9 ms a frame)
       figure: lines         # the fitted figure as lines (capsules cost ~7x more to draw)
-      # No foot model live (docs/fusion.md): it costs ~8 ms CPU a frame on a 2-core AMD EPYC,
-      # where the 6-camera job then needs more CPU than the machine has (46.9 % of frames
-      # dropped, live feet 94 mm median); without it 2.3 % and 22 mm. `mocap run` keeps it.
-      foot_model: false
+      # The silhouette foot model (docs/fusion.md), as offline: ~1.5 ms CPU a frame of the
+      # node's ~3.6 on the 2-core AMD EPYC (family 26) since issue 15's CPU work; live it
+      # took the feet from 18-21 to 14-16 mm median (scripts/bench_mocap.py --only idle).
+      foot_model: true
     inputs:
       blobs: {from: [1.blobs, 2.blobs, 3.blobs, 4.blobs, 5.blobs, 6.blobs]}
       images: {from: [1.image, 2.image, 3.image, 4.image, 5.image, 6.image]}

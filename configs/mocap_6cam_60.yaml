@@ -58,9 +58,10 @@ nodes:
       mosaic_every: 6       # every 6th frame, played at 10 fps
       mosaic_mode: deferred # kept during the run, composed and encoded after it (~9 ms a frame)
       figure: lines         # the fitted figure as lines (capsules cost ~7x more to draw)
-      # No foot model live (docs/fusion.md): it costs ~8 ms CPU a frame on a 2-core AMD EPYC,
-      # where the 6-camera job then needs more CPU than the machine has (46.9 % of frames
-      # dropped, live feet 94 mm median); without it 2.3 % and 22 mm. `mocap run` keeps it.
+      # No foot model at 60 fps (docs/fusion.md): it costs ~1.3-1.7 ms CPU a frame on the
+      # 2-core AMD EPYC (family 26), and with other work on the machine (55 % of it) the
+      # 6-camera job then dropped 52 % of the frames against 6 % without it (300 frames,
+      # paired runs). The 30 fps configs keep it on.
       foot_model: false
     inputs:
       blobs: {from: [1.blobs, 2.blobs, 3.blobs, 4.blobs, 5.blobs, 6.blobs]}

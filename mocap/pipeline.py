@@ -363,6 +363,7 @@ class Integrator:
         present: ArrayLike | None = None,
         doubtful: ArrayLike | None = None,
         confidence: ArrayLike | None = None,
+        foot_model: bool = True,
     ) -> FrameResult:
         """Integrate one frame's 2-D observations.
 
@@ -380,6 +381,8 @@ class Integrator:
                 reconstruct (:func:`mocap.fusion.fuse_points`); default none.
             confidence: ``(C, 6)`` the 2-D stage's confidence in [0, 1]; used only with
                 ``weight_by_confidence``.
+            foot_model: False skips the foot model for this frame (a live node that is
+                behind sheds it to catch up); it runs only where the integrator has it.
 
         Returns:
             The :class:`FrameResult`; the prediction for the next frame is updated.
@@ -419,7 +422,7 @@ class Integrator:
 
         fused = fuse(obs, ok, doubt)
         clock.lap("fuse")
-        if self.foot_model:
+        if self.foot_model and foot_model:
             offsets = self._foot_offsets(fused, prior, int(frame))
             if offsets is not None:
                 # Fused again with the feet moved: the corrected feet may settle their

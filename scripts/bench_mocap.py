@@ -222,9 +222,15 @@ def cluster_config(out: Path, fault: dict[int, dict[str, int]] | None, tag: str,
     extra = dict(integrate or {})
     if not foot_model:
         extra["foot_model"] = "false"
-    # The integration node's args: its `out:` line moved, the extra ones after it.
+    # The integration node's args: its `out:` line moved, the extra ones after it, and
+    # the config's own lines of those keys dropped (a key twice is a config error).
+    rest = text[end:]
+    stop = rest.find("\n    inputs:")
+    args_block, after = (rest, "") if stop < 0 else (rest[:stop + 1], rest[stop + 1:])
+    args_block = "".join(line for line in args_block.splitlines(keepends=True)
+                         if not any(line.startswith(f"      {k}:") for k in extra))
     text = (text[:at] + f"      out: {out}\n"
-            + "".join(f"      {k}: {v}\n" for k, v in extra.items()) + text[end:])
+            + "".join(f"      {k}: {v}\n" for k, v in extra.items()) + args_block + after)
     for pc, more in (fault or {}).items():
         anchor = f"  {pc}: *camera\n"
         if anchor not in text:

@@ -63,6 +63,10 @@ class IntegrateArgs(_InputArgs):
     out: str | None = Field(default=None, description="run folder")
     mode: Literal["nview", "pair"] = Field(default="nview", description="fusion mode")
     foot_model: bool = Field(default=True, description="feet from the foot model")
+    foot_model_shed: float | None = Field(
+        default=0.25, ge=0.0,
+        description="skip the foot model for a frame that starts more than this many frame "
+                    "times after it was due (null: never)")
     detector: Literal["blobs", "keypoints"] = Field(
         default="blobs", description="the cameras' 2-D stage: its fusion options")
     mosaic: bool = Field(default=True, description="write mosaic.mp4")

@@ -5,7 +5,10 @@ on a node of its own).
 ``mocap.integrate`` arguments: the input block of :mod:`mocap.nodes._camera` (``session`` or
 ``cameras``/``motion``/``seed``/``frames``: it needs the same calibration, and the ground
 truth when there is one), plus ``mode`` (``nview`` | ``pair``), ``foot_model`` (default
-true: :class:`mocap.pipeline.Integrator`'s silhouette foot correction, ~2.5 ms a frame),
+true: :class:`mocap.pipeline.Integrator`'s silhouette foot correction, ~1.5 ms a frame),
+``foot_model_shed`` (default 0.25: a frame that starts more than this many frame times
+after it was due skips the foot model, so that a node that fell behind catches up rather
+than drops frames; counted as ``foot_model_shed_frames``; null: never),
 ``detector`` (``blobs`` | ``keypoints``, as on the capture nodes: ``keypoints`` fuses with
 :func:`mocap.detectors.fusion_options`, the learned detector's -- per-view left/right
 labels, views weighted by the blobs layout's confidence, no foot model),
@@ -96,6 +99,11 @@ class IntegrateState:
     drop_share: float = 0.0
     drops: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
     stream: Any = None  # mocap.stream.PoseStreams: the ``stream:`` arg's targets
+    # Frames that start later than this after their due time (capture + lag frames, in
+    # seconds) skip the foot model (``foot_model_shed``), counted in ``feet_shed``.
+    shed_after_s: float = float("inf")
+    due_after_s: float = 0.0
+    feet_shed: int = 0
 
 
 def integrate_pre(args: dict[str, Any]) -> IntegrateState:
@@ -128,6 +136,16 @@ def integrate_pre(args: dict[str, Any]) -> IntegrateState:
     state = IntegrateState(source=source, integrator=integrator, cameras=list(pipe.cameras),
                            clock=StageClock(args.get("_pc")), drop_share=share,
                            drops=np.random.default_rng(int(args.get("drop_seed", 0))))
+    # Overload shedding: a frame that starts more than `foot_model_shed` frame times after
+    # it was due (held behind a busy worker, or the node descheduled) is fused without the
+    # foot model (~40 % of the node's CPU), so the node catches up instead of dropping the
+    # next frames (docs/fusion.md, "Live").
+    shed = args.get("foot_model_shed", 0.25)
+    if shed is not None:
+        if float(shed) < 0:
+            raise ValueError(f"foot_model_shed: expected frame times >= 0 or null, got {shed!r}")
+        state.shed_after_s = float(shed) / fps
+    state.due_after_s = int(getattr(me, "lag", 1)) / fps
     _warm_up(state)
     state.absent = [0] * len(state.cameras)
     state.expected = int(args.get("_frames") or 0)
@@ -225,8 +243,12 @@ def _integrate(inputs: Any, outputs: Any, state: IntegrateState) -> None:
     frame = int(inputs.frame)
     meta = inputs.meta.get("blobs")
     capture = float(meta.capture_ts) if meta is not None and meta.capture_ts else 0.0
+    on_time = True
+    if capture and state.integrator.foot_model:
+        on_time = time.monotonic() - capture - state.due_after_s <= state.shed_after_s
+        state.feet_shed += int(not on_time)
     result = state.integrator.integrate(frame, frame / state.integrator.fps, uv, seen, present,
-                                        doubtful, confidence)
+                                        doubtful, confidence, foot_model=on_time)
     views = state.integrator.predicted_views()
     wired = _async_outputs(state)
     if "views" in wired:
@@ -274,7 +296,8 @@ def _stats(state: IntegrateState) -> Any:
                            "runner": "rpv cluster (mocap.integrate)",
                            "camera_frames_missing_at_integration": missing,
                            "camera_absences": _absences(state, names),
-                           "images_missing_with_blobs": state.images_missing})
+                           "images_missing_with_blobs": state.images_missing,
+                           "foot_model_shed_frames": state.feet_shed})
 
 
 def _absences(state: IntegrateState, names: list[str], limit: int = 20) -> dict[str, Any]:
@@ -334,6 +357,7 @@ def _truth(state: IntegrateState) -> dict[int, Any] | None:
 def _brief(summary: dict[str, Any], state: IntegrateState) -> dict[str, Any]:
     brief: dict[str, Any] = {
         "frames": summary["frames"],
+        "foot_model_shed_frames": state.feet_shed,
         "latency_ms": summary["latency_ms"],
         "frames_by_contributing_cameras": summary["frames_by_contributing_cameras"],
     }

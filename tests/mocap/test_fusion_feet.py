@@ -139,3 +139,28 @@ def test_the_integrator_removes_the_silhouette_bias_of_the_feet(
           f"{without * 1e3:.1f} mm without")
     assert without > 0.014
     assert with_model < 0.8 * without
+
+
+def test_a_frame_without_the_foot_model_is_the_plain_integration(
+    studio,  # type: ignore[no-untyped-def]
+) -> None:
+    """``integrate(foot_model=False)`` (the live node shedding it for a late frame) fuses
+    the frame exactly as an integrator without the foot model would; the next frame uses
+    it again (its feet differ from the plain integrator's)."""
+    cams = list(studio.cameras)
+    shed = Integrator(cams, fps=studio.fps, model=studio.model)
+    plain = Integrator(cams, fps=studio.fps, model=studio.model, foot_model=False)
+    results = []
+    for frame in range(4):
+        for integ in (shed, plain):
+            integ.predicted_views()
+        truth = studio.ground_truth(frame)
+        uv = truth.uv + 0.7  # a constant 0.7 px bias: the foot model has work to do
+        results.append((shed.integrate(frame, frame / studio.fps, uv, foot_model=frame < 3),
+                        plain.integrate(frame, frame / studio.fps, uv)))
+    # Frames 1 and 2 ran the foot model (frame 0 has no feet predictions yet): feet differ.
+    assert np.abs(results[2][0].points[4:6] - results[2][1].points[4:6]).max() > 1e-6
+    # Frame 3 shed it: the same fusion as without (the filters differ by the earlier feet).
+    a, b = results[3]
+    np.testing.assert_array_equal(a.method, b.method)
+    np.testing.assert_array_equal(a.uv_used[:, 4:6], b.uv_used[:, 4:6])

@@ -287,3 +287,25 @@ def test_stage_clock_profile_and_low_priority_set_up(tmp_path: Path,
     assert os.getpriority(os.PRIO_PROCESS, 0) == before
     with pytest.raises(ValueError, match="boom"):
         at_low_priority(lambda: (_ for _ in ()).throw(ValueError("boom")))
+
+
+def test_a_frame_that_starts_late_sheds_the_foot_model() -> None:
+    """A frame that starts far more than foot_model_shed (0.25 frame times, 8 ms) after it
+    was due (its capture plus the node's lag: a node that fell behind) is fused without the
+    foot model and counted; one due a second from now keeps it (no timing margin needed)."""
+    import time
+
+    cam = capture_pre({**STUDIO, "_pc": 1})
+    integ = integrate_pre({**STUDIO, "_frame_rate": 30.0})
+    assert integ.integrator.foot_model
+    for frame, late_s in ((0, 10.0), (1, 10.0), (2, -1.0)):
+        arrays = {"blobs": np.zeros((6, 6), np.float32),
+                  "image": np.zeros((240, 320, 2), np.uint8)}
+        capture_user({}, outputs(frame, arrays, Sent()), AsyncInputs({}), cam)
+        # capture = now - lag - late: late 10 s sheds; -1 s (due a second from now) does not.
+        capture = time.monotonic() - integ.due_after_s - late_s
+        inputs = Inputs(frame, {"blobs": (arrays["blobs"],), "images": (arrays["image"],)},
+                        {"blobs": FrameMeta(frame, capture)}, False)
+        integrate_user(inputs, outputs(frame, {}, Sent()), AsyncInputs({}), integ)
+    assert integ.feet_shed == 2
+    assert integrate_post(integ)["foot_model_shed_frames"] == 2

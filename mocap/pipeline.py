@@ -432,7 +432,10 @@ class Integrator:
                 # keep the first pass's labels (half the cost of relabelling).
                 hands = fused.swapped[:, 0]
                 moved, ok2, doubt2 = feet_moved(obs, ok, doubt, offsets, hands)
-                fused = self._refuse_feet(fused, fuse, moved, ok2, doubt2, prior)
+                again = fuse(moved, ok2, doubt2, relabel=(1,))
+                swapped = again.swapped.copy()
+                swapped[:, 0] = hands
+                fused = dataclasses.replace(again, swapped=swapped)
             clock.lap("foot_model")
         is_measured = np.asarray(fused.method >= Method.PAIR, dtype=bool)
         measured = np.where(is_measured[:, None], fused.points, np.nan)
@@ -478,35 +481,6 @@ class Integrator:
             joints=joints,
             compute_s=_time.perf_counter() - start,
         )
-
-    @staticmethod
-    def _refuse_feet(fused: Any, fuse: Any, moved: NDArray[np.float64], ok: NDArray[np.bool_],
-                     doubt: NDArray[np.bool_] | None, prior: NDArray[np.float64]) -> Any:
-        """The first pass ``fused`` with the feet fused again from ``moved`` (the foot
-        model's corrected observations, hands relabelled as the first pass did).
-
-        Only the feet are reconstructed again: every other point's observations, masks and
-        labels are the first pass's, and fusion is per point, so they would come out the
-        same (checked on the studio replay: equal to the last bit). The torso keeps its
-        views only when there is no predicted torso, for the feet's orientation cue
-        (:func:`mocap.fusion.fix_left_right`)."""
-        keep = np.zeros(N_POINTS, dtype=bool)
-        keep[_LEFT_FOOT:_RIGHT_FOOT + 1] = True
-        keep[0] = not np.isfinite(prior[0]).all()
-        again = fuse(moved, ok & keep, None if doubt is None else doubt & keep, relabel=(1,))
-        feet = slice(_LEFT_FOOT, _RIGHT_FOOT + 1)
-        points, method = fused.points.copy(), fused.method.copy()
-        n_views, used = fused.n_views.copy(), fused.used.copy()
-        error_px, ray_gap = fused.error_px.copy(), fused.ray_gap.copy()
-        points[feet], method[feet], n_views[feet] = again.points[feet], again.method[feet], \
-            again.n_views[feet]
-        used[:, feet], error_px[feet], ray_gap[feet] = again.used[:, feet], \
-            again.error_px[feet], again.ray_gap[feet]
-        swapped = fused.swapped.copy()
-        swapped[:, 1] = again.swapped[:, 1]
-        return dataclasses.replace(again, points=points, method=method, n_views=n_views,
-                                   used=used, error_px=error_px, ray_gap=ray_gap,
-                                   swapped=swapped)
 
     def _foot_offsets(self, fused: Any, prior: NDArray[np.float64], frame: int) -> Any:
         """Where each camera's silhouette foot points lie off the foot points, ``(C, 2, 2)``

@@ -55,6 +55,12 @@ __all__ = ["LEFT_RIGHT_PAIRS", "LabelFix", "fix_left_right", "fix_left_right_bod
 # (left, right) point indices in POINT_NAMES order: hands, feet.
 LEFT_RIGHT_PAIRS: tuple[tuple[int, int], ...] = (HANDS, FEET)
 
+# Extra points for the label check's triangulation (uv, undistorted), each (C, M, 2); their
+# solution (points (M, 3), errors (C, M), used (C, M)); per pair its flips and two points.
+_Extra = tuple[NDArray[np.float64], NDArray[np.float64]]
+_Solved = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]
+_Answers = dict[int, tuple[NDArray[np.bool_], NDArray[np.float64]]]
+
 # Most cameras whose swap combinations are enumerated; more are left as labelled.
 _MAX_CAMERAS = 8
 # Least gain in summed squared reprojection error (px^2 per camera) that justifies a relabel.
@@ -79,7 +85,7 @@ class LabelFix:
     ok: NDArray[np.bool_]
     swapped: NDArray[np.bool_]
     xy: NDArray[np.float64] | None = None
-    extra: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]] | None = None
+    extra: _Solved | None = None
 
 
 def fix_left_right(
@@ -93,7 +99,7 @@ def fix_left_right(
     overrule_feet: bool = True,
     pairs: tuple[int, ...] = (0, 1),
     undistorted: NDArray[np.float64] | None = None,
-    extra: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
+    extra: _Extra | None = None,
 ) -> LabelFix:
     """Make the left/right labels of hands and feet consistent across cameras (module
     docstring). Points are in ``POINT_NAMES`` order (P = 6).
@@ -267,10 +273,8 @@ def _combinations(n: int) -> NDArray[np.bool_]:
 
 def _best_combinations(
     group: CameraGroup, uv: NDArray[np.float64], xy: NDArray[np.float64],
-    jobs: dict[int, NDArray[np.int64]],
-    extra: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
-) -> tuple[dict[int, tuple[NDArray[np.bool_], NDArray[np.float64]]],
-           tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]] | None]:
+    jobs: dict[int, NDArray[np.int64]], extra: _Extra | None = None,
+) -> tuple[_Answers, _Solved | None]:
     """Per pair ``q`` of ``jobs`` (its cameras that see both points): the swap-or-keep
     combination over those cameras (first fixed) with the least total reprojection error,
     and its two points ``(2, 3)`` (a, b). Every pair's candidates are triangulated in one
@@ -323,10 +327,8 @@ def _best_combinations(
 
 def _labels_as_given(
     group: CameraGroup, uv: NDArray[np.float64], xy: NDArray[np.float64],
-    jobs: dict[int, NDArray[np.int64]],
-    extra: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
-) -> tuple[dict[int, tuple[NDArray[np.bool_], NDArray[np.float64]]],
-           tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]] | None]:
+    jobs: dict[int, NDArray[np.int64]], extra: _Extra | None = None,
+) -> tuple[_Answers, _Solved | None]:
     """The jobs of :func:`_best_combinations` whose search cannot relabel, answered
     without it: a relabel needs a gain of more than ``_MIN_GAIN_PX2`` per camera over the
     labels as given (row 0), so when row 0's own cost is no more than that, no combination

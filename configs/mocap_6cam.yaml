@@ -70,9 +70,12 @@ nodes:
       mosaic_mode: deferred # kept during the run, composed and encoded after it (~9 ms a frame)
       figure: lines         # the fitted figure as lines (capsules cost ~7x more to draw)
       # The silhouette foot model (docs/fusion.md), as offline: ~1.5 ms CPU a frame of the
-      # node's ~3.6 on the 2-core AMD EPYC (family 26) since issue 15's CPU work; live it
-      # took the feet from 18-21 to 14-16 mm median (scripts/bench_mocap.py --only idle).
+      # node's ~3.3 on the 2-core AMD EPYC (family 26); live it took the feet from 18-21 to
+      # 14-17 mm median (scripts/bench_mocap.py --only idle, other work on the machine). A
+      # frame that starts over foot_model_shed frame times late skips it (node summary:
+      # foot_model_shed_frames), so that a node behind catches up instead of dropping.
       foot_model: true
+      foot_model_shed: 0.25
     inputs:
       blobs: {from: [1.blobs, 2.blobs, 3.blobs, 4.blobs, 5.blobs, 6.blobs]}
       images: {from: [1.image, 2.image, 3.image, 4.image, 5.image, 6.image]}

@@ -43,7 +43,7 @@ __all__ = ["DpmDriver"]
 
 
 class OutputPort(Protocol):
-    """One sync output's send buffers (``_chlinks._Port``)."""
+    """One sync output's send buffers (the links' ``_Port``)."""
 
     def try_acquire(self) -> WriteSlot | None: ...
     async def acquire(self) -> WriteSlot: ...

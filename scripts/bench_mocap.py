@@ -23,7 +23,14 @@ points against the studio's ground truth), in one go:
   ``drop_share`` fault injection; median <= 20 mm, no smoothed point ever > 0.3 m off);
 - ``60fps``: configs/mocap_6cam_60.yaml for the same seconds (<= 1 % dropped, p99 <= 50 ms);
 - ``kill``: camera PC 3 killed at frame 300 (``fail_at``; ``optional: true, restart: true``
-  keep the cluster going) and the share of later frames with a full pose (>= 95 %).
+  keep the cluster going) and the share of later frames with a full pose (>= 95 %);
+- ``slow``: the idle run on a slower machine, emulated: every process of the cluster in a
+  CPU cgroup whose CFS quota is ``--slow-share`` (0.5) of the machine, refilled every
+  10 ms (``CpuCap``), so the cluster gets the CPU time of a machine that much slower
+  (not its cache or memory speed). Judged by the idle targets without the CPU share; the
+  cgroup's throttling counts go into the JSON. Skipped, with the reason, where no CPU
+  cgroup can be made (needs root and the cgroup-v1 ``cpu`` or the v2 ``cpu.max``
+  controller).
 
 Each gives dropped %, p50/p99, every point's live median/p95, the largest smoothed-point
 error, the cluster's share of the machine's CPU and other tenants' share over the run
@@ -194,7 +201,7 @@ def bench_accuracy(args: argparse.Namespace) -> dict[str, Any]:
 
 
 #: The live scenarios (issue 15) and their targets; ``--only`` picks some.
-SCENARIOS = ("idle", "busy", "drops", "60fps", "kill")
+SCENARIOS = ("idle", "busy", "drops", "60fps", "kill", "slow")
 LIVE_TARGETS: dict[str, dict[str, float]] = {
     # dropped share, capture-to-pose p99 (ms), every point's live median / p95 (mm),
     # the largest smoothed-point error (mm), the cluster's share of the machine's CPU.
@@ -204,7 +211,70 @@ LIVE_TARGETS: dict[str, dict[str, float]] = {
     "drops": {"median_mm": 20.0, "smoothed_max_mm": 300.0},
     "60fps": {"dropped": 0.01, "p99_ms": 50.0},
     "kill": {"dropped": 0.01, "p99_ms": 100.0},
+    # A machine --slow-share as fast (emulated): the targets must hold with margin.
+    "slow": {"dropped": 0.005, "p99_ms": 67.0, "median_mm": 15.0, "p95_mm": 40.0},
 }
+
+
+class CpuCap:
+    """A CPU cgroup that gives its processes ``share`` of the machine's CPU time, in CFS
+    quota refilled every ``period_us`` (short, so that a frame's work is spread as on a
+    slower CPU instead of running at full speed and then stalling for a long period).
+
+    ``preexec`` joins the calling (child) process, whose children inherit the group; the
+    group is removed on exit. ``CpuCap.unavailable()`` says why none can be made here."""
+
+    V1 = Path("/sys/fs/cgroup/cpu")
+    V2 = Path("/sys/fs/cgroup")
+
+    def __init__(self, share: float, period_us: int = 10_000) -> None:
+        if not 0.0 < share <= 1.0:
+            raise SystemExit(f"--slow-share: expected a share in (0, 1], got {share}")
+        self.share = share
+        self.period_us = period_us
+        self.quota_us = max(1000, round(share * (os.cpu_count() or 1) * period_us))
+        v2 = (self.V2 / "cgroup.controllers").is_file()
+        self.root = self.V2 if v2 else self.V1
+        self.v2 = v2
+        self.path = self.root / f"rpv-bench-{os.getpid()}"
+
+    @classmethod
+    def unavailable(cls) -> str | None:
+        v2 = (cls.V2 / "cgroup.controllers").is_file()
+        if v2 and "cpu" not in (cls.V2 / "cgroup.controllers").read_text().split():
+            return "cgroup v2 without the cpu controller"
+        root = cls.V2 if v2 else cls.V1
+        if not v2 and not (root / "cpu.cfs_quota_us").is_file():
+            return f"no cgroup-v1 cpu controller at {root}"
+        if not os.access(root, os.W_OK):
+            return f"{root} is not writable (needs root)"
+        return None
+
+    def __enter__(self) -> CpuCap:
+        self.path.mkdir()
+        if self.v2:
+            (self.path / "cpu.max").write_text(f"{self.quota_us} {self.period_us}\n")
+        else:
+            (self.path / "cpu.cfs_period_us").write_text(f"{self.period_us}\n")
+            (self.path / "cpu.cfs_quota_us").write_text(f"{self.quota_us}\n")
+        return self
+
+    def preexec(self) -> None:
+        (self.path / "cgroup.procs").write_text(f"{os.getpid()}\n")
+
+    def stat(self) -> dict[str, int]:
+        """The group's throttling counts (cpu.stat)."""
+        text = (self.path / "cpu.stat").read_text()
+        return {k: int(v) for k, v in (line.split() for line in text.splitlines() if line)}
+
+    def __exit__(self, *exc: object) -> None:
+        for _ in range(100):  # the last processes may still be exiting
+            try:
+                self.path.rmdir()
+                return
+            except OSError:
+                time.sleep(0.05)
+        print(f"bench_mocap: could not remove the cgroup {self.path}", file=sys.stderr)
 
 
 def cluster_config(out: Path, fault: dict[int, dict[str, int]] | None, tag: str,
@@ -252,7 +322,8 @@ def _busy_core() -> subprocess.Popen[bytes]:
 def run_cluster(args: argparse.Namespace, tag: str, *, realtime: bool,
                 fault: dict[int, dict[str, int]] | None = None, busy: bool = False,
                 base: str = "configs/mocap_6cam.yaml", frames: int | None = None,
-                integrate: dict[str, Any] | None = None) -> dict[str, Any]:
+                integrate: dict[str, Any] | None = None,
+                cap: CpuCap | None = None) -> dict[str, Any]:
     """One ``rpv-sim`` run; its figures from the cluster's own run folder (report.json,
     measured against the studio's ground truth) and the machine's CPU over the run."""
     frames = frames or args.cluster_frames
@@ -264,13 +335,15 @@ def run_cluster(args: argparse.Namespace, tag: str, *, realtime: bool,
            "--quiet", "--summary-json", str(sim_json)]
     if realtime:
         cmd.append("--realtime")
-    print(f"  cluster {tag}: {' '.join(cmd[2:])}{' + one busy core' if busy else ''}",
-          file=sys.stderr, flush=True)
+    extra = (" + one busy core" if busy else "") + (
+        f" in a cgroup with {cap.share:.0%} of the machine's CPU" if cap else "")
+    print(f"  cluster {tag}: {' '.join(cmd[2:])}{extra}", file=sys.stderr, flush=True)
     hog = _busy_core() if busy else None
     window = CpuWindow()
     start = time.perf_counter()
     try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=args.cluster_timeout)
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=args.cluster_timeout,
+                              preexec_fn=cap.preexec if cap else None)
     except subprocess.TimeoutExpired as exc:
         return {"ok": False, "returncode": None,
                 "stderr": f"timed out after {exc.timeout} s: {str(exc.stderr or '')[-2000:]}"}
@@ -303,6 +376,9 @@ def run_cluster(args: argparse.Namespace, tag: str, *, realtime: bool,
         "config": base,
         "realtime": realtime,
         "busy_core": busy,
+        "cpu_cap": None if cap is None else {
+            "share": cap.share, "period_us": cap.period_us, "quota_us": cap.quota_us,
+            "cgroup_stat": cap.stat()},
         "integrate_args": integrate or {},
         "wall_s": round(wall, 1),
         "frames_expected": expected,
@@ -386,7 +462,17 @@ def bench_cluster(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
             elif scenario == "kill":
                 kw["fault"] = {args.kill_camera: {"fail_at": args.kill_at}}
             tag = f"{scenario}{suffix}"
-            c = run_cluster(args, tag, realtime=realtime, **kw)
+            if scenario == "slow":
+                why = CpuCap.unavailable()
+                if why is not None:
+                    print(f"  cluster {tag}: skipped ({why})", file=sys.stderr)
+                    runs[tag] = {"ok": False, "skipped": why, "returncode": None, "stderr": ""}
+                    bar.update(run=tag)
+                    continue
+                with CpuCap(args.slow_share) as cap:
+                    c = run_cluster(args, tag, realtime=realtime, cap=cap, **kw)
+            else:
+                c = run_cluster(args, tag, realtime=realtime, **kw)
             if c["ok"]:
                 c["targets_met"] = judge(scenario, c)
             runs[tag] = c
@@ -398,6 +484,9 @@ def bench_cluster(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
 def print_cluster(runs: dict[str, dict[str, Any]]) -> None:
     print("\nlive cluster (rpv-sim, 8 local processes; errors from the run folder vs truth)")
     for tag, c in runs.items():
+        if c.get("skipped"):
+            print(f"  {tag}: skipped ({c['skipped']})")
+            continue
         if not c["ok"]:
             print(f"  {tag}: failed rc={c['returncode']}\n{c['stderr']}")
             continue
@@ -417,6 +506,12 @@ def print_cluster(runs: dict[str, dict[str, Any]]) -> None:
                 f"; process {process:.2f}, of which outside the stages {process - top:.2f}")
             print(f"      PC {pc} CPU ms/frame: " + ", ".join(
                 f"{k} {v:.2f}" for k, v in stages.items()) + rest)
+        if c.get("cpu_cap"):
+            cc = c["cpu_cap"]
+            st = cc["cgroup_stat"]
+            print(f"      CPU cap {cc['share']:.0%} of the machine ({cc['quota_us']} us every "
+                  f"{cc['period_us']} us): throttled in {st.get('nr_throttled')} of "
+                  f"{st.get('nr_periods')} periods")
         if "camera_loss" in c:
             s = c["camera_loss"]
             print(f"      camera PC {s['pc']} {s['how']} at frame {s['at_frame']}: full poses "
@@ -440,7 +535,7 @@ def targets(result: dict[str, Any]) -> dict[str, Any]:
     }
     for tag, c in runs.items():
         if not c.get("ok"):
-            out[f"cluster_{tag}"] = "failed"
+            out[f"cluster_{tag}"] = f"skipped: {c['skipped']}" if c.get("skipped") else "failed"
             continue
         entry = {"dropped_share": c["dropped_share"], "latency_p99_ms": c["latency_ms"]["p99"],
                  "latency_p50_ms": c["latency_ms"]["p50"],
@@ -505,7 +600,11 @@ def main() -> int:
                    help="live scenarios to run (default all): idle, busy (one core kept "
                         "busy by another process), drops (--drop-share injected at the "
                         "integration node), 60fps (configs/mocap_6cam_60.yaml, the same "
-                        "seconds), kill (a camera PC killed mid-run)")
+                        "seconds), kill (a camera PC killed mid-run), slow (the idle run "
+                        "with --slow-share of the CPU: a slower machine, emulated)")
+    p.add_argument("--slow-share", type=float, default=0.5,
+                   help="share of the machine's CPU the slow scenario gives the cluster "
+                        "(0.5: a machine half as fast)")
     p.add_argument("--drop-share", type=float, default=0.1,
                    help="share of frames the drops scenario drops at random (0.1)")
     p.add_argument("--cluster-frames", type=int, default=None, help="live frames (900)")

@@ -1,4 +1,4 @@
-"""Shared-memory buffer pools, frame channels with credits, async-data channels and links.
+"""Shared-memory buffer pools, frame channels with credits, and links.
 
 This is the data plane the node runtime (DRM/DSM/FSM) is built on. One :class:`Endpoint` per
 node holds its outputs and its connections (:class:`Link`); every connection is opened by the
@@ -32,14 +32,7 @@ Consumer node (PC 2, input ``in`` fed by ``1.out``)::
     frame.release()                     # CREDIT: the producer may reuse that buffer
     link.input.set_callback(fn)         # or: fn(frame) at once on arrival, no queue/wake-up
 
-Async data (latest value wins, the sender never blocks)::
-
-    feedback = producer_ep.add_async_output("pos")
-    feedback.send({"xyz": [...]})                               # any msgpack-able value
-    link = await consumer_ep.connect_unix(path, output="pos", input="pos", num=3)
-    link.async_input.latest() -> (value, ts) | None; link.async_input.values()
-
-Control traffic (FSS, CONTROL) rides the same links in both directions::
+Control traffic (FSS, CONTROL and ASYNC values) rides the same links in both directions::
 
     link = await cam_ep.connect_unix(sync_path)        # control-only link to the sync node
     sync_link.send_fss(t, due)                         # on the sync node's server-side link
@@ -48,6 +41,7 @@ Control traffic (FSS, CONTROL) rides the same links in both directions::
         def on_link(self, link): ...                   # a link finished its handshake
         def on_fss(self, link, t, due): ...
         def on_control(self, link, kind, data): ...
+        def on_async(self, link, name, value, ts): ...  # link.send_async(name, value, ts)
         def on_closed(self, link, exc): ...            # exc: None = clean close
 
 Buffers: a producer's ``buffers`` bound the frames in flight on an edge (a slot is reused
@@ -65,7 +59,6 @@ passed in-process; ``fd_passing=False`` gives the TCP-style copying path).
 
 from __future__ import annotations
 
-from rpv_async.channel._async import AsyncInput, AsyncOutput
 from rpv_async.channel._endpoint import Endpoint
 from rpv_async.channel._input import InputChannel
 from rpv_async.channel._link import Link, LinkHandler
@@ -75,8 +68,6 @@ from rpv_async.channel._pool import BufferPool
 
 __all__ = [
     "FLAG_INCOMPLETE",
-    "AsyncInput",
-    "AsyncOutput",
     "BufferPool",
     "Endpoint",
     "FrameMeta",

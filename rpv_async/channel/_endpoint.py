@@ -8,7 +8,6 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from rpv_async._exceptions import TransportError
-from rpv_async.channel._async import AsyncOutput
 from rpv_async.channel._link import Link, LinkHandler
 from rpv_async.channel._output import OutputChannel
 from rpv_async.transport import (
@@ -57,7 +56,6 @@ class Endpoint:
         #: string to refuse it (e.g. "PC 7 is not a consumer of 1.out in this cluster").
         self.authorize = authorize
         self.outputs: dict[str, OutputChannel] = {}
-        self.async_outputs: dict[str, AsyncOutput] = {}
         #: Open links (handshake done), in the order they opened.
         self.links: list[Link] = []
         self._pending: set[Link] = set()
@@ -71,18 +69,10 @@ class Endpoint:
     def add_output(self, name: str, shape: Sequence[int], dtype: str,
                    buffers: int) -> OutputChannel:
         """Declare frame output ``name`` (``buffers`` shared-memory slots)."""
-        if name in self.outputs or name in self.async_outputs:
+        if name in self.outputs:
             raise ValueError(f"PC {self.pc}: output {name!r} declared twice")
         out = OutputChannel(name, tuple(int(s) for s in shape), dtype, buffers, pc=self.pc)
         self.outputs[name] = out
-        return out
-
-    def add_async_output(self, name: str) -> AsyncOutput:
-        """Declare async output ``name`` (latest value wins)."""
-        if name in self.outputs or name in self.async_outputs:
-            raise ValueError(f"PC {self.pc}: output {name!r} declared twice")
-        out = AsyncOutput(name)
-        self.async_outputs[name] = out
         return out
 
     # -- listening ----------------------------------------------------------------------
@@ -118,15 +108,15 @@ class Endpoint:
 
     async def connect(self, transport: Transport, *, output: str | None = None,
                       input: str | None = None, shape: Sequence[int] | None = None,
-                      dtype: str | None = None, num: int | None = None) -> Link:
+                      dtype: str | None = None) -> Link:
         """Run the client handshake on ``transport`` and return the open link.
 
         What the link is for:
 
         * frames: ``output=`` the producer's output, ``input=`` our input, ``shape=`` and
           ``dtype=`` what our connection file says the edge carries → ``link.input``;
-        * async data: ``output=``, ``input=``, ``num=`` (values kept) → ``link.async_input``;
-        * control only (FSS, CONTROL): no ``output``.
+        * control only (FSS, CONTROL, ASYNC values): no ``output``. Async data rides the
+          control links (``Link.send_async``; the receiver's ``LinkHandler.on_async``).
 
         Raises :class:`~rpv_async.HandshakeError` (wrong secret, cluster, version, no such
         output), :class:`~rpv_async.FrameMismatchError` (shape/dtype disagree) or
@@ -135,14 +125,11 @@ class Endpoint:
         want: dict[str, Any]
         if output is None:
             want = {"kind": "control"}
-        elif shape is not None:
-            if dtype is None:
-                raise ValueError("connect: a frame link needs dtype= as well as shape=")
+        else:
+            if shape is None or dtype is None:
+                raise ValueError("connect: a frame link needs shape= and dtype=")
             want = {"kind": "frames", "output": output, "input": input or output,
                     "shape": [int(s) for s in shape], "dtype": str(dtype)}
-        else:
-            want = {"kind": "async", "output": output, "input": input or output,
-                    "num": int(num or 1)}
         link = Link(self, transport, "client", want=want,
                     handshake_timeout=self.handshake_timeout)
         self._pending.add(link)
@@ -199,19 +186,18 @@ class Endpoint:
         await self.aclose()
 
     def statistics(self) -> dict[str, Any]:
-        """Per output, async output and link statistics, and the refused-connection count."""
+        """Per output and link statistics, and the refused-connection count."""
         return {
             "pc": self.pc,
             "outputs": {n: o.statistics() for n, o in self.outputs.items()},
-            "async_outputs": {n: o.statistics() for n, o in self.async_outputs.items()},
             "links": [link.statistics() for link in self.links],
             "refused": self.refused,
         }
 
     async def wait_links(self, n: int, *, kind: str | None = None,
                          role: str | None = None) -> list[Link]:
-        """Wait until at least ``n`` open links (optionally of ``kind`` ``"frames"``,
-        ``"async"``, ``"control"`` and/or ``role`` ``"server"``/``"client"``) exist; return
+        """Wait until at least ``n`` open links (optionally of ``kind`` ``"frames"``
+        or ``"control"`` and/or ``role`` ``"server"``/``"client"``) exist; return
         them. For "every expected peer has connected" before the epoch broadcast."""
 
         def matching() -> list[Link]:

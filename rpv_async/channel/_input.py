@@ -104,10 +104,6 @@ class InputChannel:
             log.exception("channel.callback_failed edge=%s frame=%d", self.edge, frame.frame)
             frame.release()
 
-    def peek(self) -> list[FrameMeta]:
-        """Metadata of the queued frames, oldest first (nothing is taken)."""
-        return [f.meta for f in self._queue]
-
     def __len__(self) -> int:
         return len(self._queue)
 

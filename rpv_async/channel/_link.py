@@ -1,8 +1,7 @@
 """A :class:`Link` is one authenticated connection between two nodes, on any transport.
 
 The consumer (client) opens it and says in its HELLO what it wants: frames of one producer
-output (``kind="frames"``), values of an async output (``kind="async"``), or nothing but
-control traffic (``kind="control"``, e.g. a camera node's link to the sync node that sends it
+output (``kind="frames"``), or nothing but control traffic (``kind="control"``, e.g. a camera node's link to the sync node that sends it
 FSS). Once the handshake (see :mod:`rpv_async.wire._handshake`) succeeds:
 
 * frames flow producer → consumer (a descriptor on a shared-memory link, ``mode="shm"``; the
@@ -30,7 +29,6 @@ from rpv_async._exceptions import (
     RpvError,
     TransportError,
 )
-from rpv_async.channel._async import AsyncInput, AsyncOutput
 from rpv_async.channel._input import InputChannel
 from rpv_async.channel._output import OutputChannel
 from rpv_async.channel._pool import BufferPool
@@ -99,7 +97,7 @@ class LinkHandler:
         """A CONTROL message (``epoch``, ``done``, ``stats``, ``error``, ...)."""
 
     def on_async(self, link: Link, name: str, value: Any, ts: float) -> None:
-        """An ASYNC value that no :class:`AsyncInput` of this link claims."""
+        """An ASYNC value (async data rides the control links)."""
 
     def on_closed(self, link: Link, exc: BaseException | None) -> None:
         """The link closed: ``exc`` is None for a clean close, else why."""
@@ -111,11 +109,10 @@ class Link:
     Attributes:
         role: ``"client"`` (the consumer, which connected) or ``"server"``.
         peer_pc: the other side's PC number (known after the handshake).
-        kind: ``"frames"``, ``"async"`` or ``"control"``.
+        kind: ``"frames"`` or ``"control"``.
         output_name / input_name: producer output and consumer input this link serves.
         mode: ``"shm"`` (descriptor + memfd, same host) or ``"copy"`` (payload on the wire).
         input: the consumer's :class:`InputChannel` (client, ``kind="frames"``).
-        async_input: the consumer's :class:`AsyncInput` (client, ``kind="async"``).
         output: the producer's channel this link subscribes to (server side).
         handler: the :class:`LinkHandler` for inbound FSS/CONTROL/ASYNC; assignable.
     """
@@ -133,8 +130,7 @@ class Link:
         self.input_name: str | None = self.want.get("input")
         self.mode = "shm" if transport.supports_fds else "copy"
         self.input: InputChannel | None = None
-        self.async_input: AsyncInput | None = None
-        self.output: OutputChannel | AsyncOutput | None = None
+        self.output: OutputChannel | None = None
         self.handler: LinkHandler = endpoint.handler
         self.state = "handshake"
         self.error: BaseException | None = None
@@ -195,7 +191,7 @@ class Link:
         return False
 
     def send_async(self, name: str, value: Any, ts: float) -> bool:
-        """Send one ASYNC value on this link directly (see also ``AsyncOutput``)."""
+        """Send one ASYNC value on this link. Never blocks; False if the link is closed."""
         if self._send(encode_async(name, value, ts)):
             self.counters["async_out"] += 1
             return True
@@ -207,10 +203,6 @@ class Link:
 
     async def wait_closed(self) -> None:
         await self.transport.wait_closed()
-
-    @property
-    def is_open(self) -> bool:
-        return self.state == "open"
 
     def statistics(self) -> dict[str, Any]:
         """Counters for this link (frames, credits, FSS, control, async, bytes, state)."""
@@ -283,8 +275,6 @@ class Link:
         if self.input is not None:
             self.input._close(self.error)
             self.input.pool.close()
-        if self.async_input is not None:
-            self.async_input._close()
         if not self.ready.done():
             err = exc if isinstance(exc, RpvError) else TransportError(
                 "connection closed during the handshake", peer=self.transport.extra("peer"))
@@ -402,11 +392,7 @@ class Link:
                 self._call("on_control", ev.kind, ev.data)
             elif isinstance(ev, AsyncMessage):
                 self.counters["async_in"] += 1
-                ai = self.async_input
-                if ai is not None and ev.name == ai.name:
-                    ai._on_value(ev.value, ev.ts)
-                else:
-                    self._call("on_async", ev.name, ev.value, ev.ts)
+                self._call("on_async", ev.name, ev.value, ev.ts)
             return
         if self.role == "server":
             self._server_handshake(ev)
@@ -478,13 +464,6 @@ class Link:
                 fds = [out.pool.fd]
             self.output = out
             self.decoder.buffers = out.buffers
-        elif self.kind == "async":
-            aout = ep.async_outputs.get(str(self.output_name))
-            if aout is None:
-                self._refuse(f"PC {ep.pc} has no async output {self.output_name!r} "
-                             f"(it has {sorted(ep.async_outputs)})")
-                return
-            self.output = aout
         elif self.kind != "control":
             self._refuse(f"unknown link kind {self.kind!r}")
             return
@@ -561,10 +540,6 @@ class Link:
                 self.decoder.payload_target = self.input._payload_target
             self.decoder.expect = want
             self.decoder.buffers = buffers
-        elif self.kind == "async":
-            num = self.want.get("num", 1)
-            self.async_input = AsyncInput(self.name, str(self.output_name),
-                                          num if type(num) is int and 1 <= num <= 1024 else 1)
         self.decoder.allowed = _OPEN_CLIENT
         if hasattr(self.transport, "receive_fds"):
             self.transport.receive_fds = False  # no fds after the handshake: cheaper reads

@@ -43,7 +43,7 @@ import numpy as np
 from rpv_async import wire
 from rpv_async._exceptions import DeadlineError
 from rpv_async.config import ErrorMode, Fallback
-from rpv_async.node._links import FrameMeta, ReceivedFrame, WriteSlot
+from rpv_async.node._linktypes import FrameMeta, ReceivedFrame, WriteSlot
 from rpv_async.node._task import FrameWindow, Inputs, Outputs
 from rpv_async.node._verdict import Verdict
 

@@ -19,8 +19,9 @@ node's record of such losses and of what follows from them:
   restart): then, :data:`QUORUM_GRACE_S` later, the run fails, its reason listing each lost
   source's own error.
 * **Re-admission** (``restart: true``): peers re-open the links the restarted node expects
-  (see :mod:`rpv_async.node._rejoin`); the sync PC gives it the running epoch and a join
-  frame, broadcasts ``rejoined``, and consumers expect its frames again from that frame.
+  (:meth:`rpv_async.node._channel_links.ChannelLinks.reconnect`); the sync PC gives it the
+  running epoch and a join frame, broadcasts ``rejoined``, and consumers expect its frames
+  again from that frame.
 
 Counters (in the node summary under ``peer_loss``): ``lost`` (pc → reason, frame noticed,
 frame back from), ``frames_without`` (pc → due frames judged while it was gone),

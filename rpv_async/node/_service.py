@@ -8,7 +8,7 @@ node's :class:`~rpv_async.NodeFailed` reason.
   from several predecessors are dropped), forwards it to its successors at once, then tells
   the DPM. On the sync PC the FSS comes from the :class:`~rpv_async.clock.VsyncClock`.
 * **DRM** (receive): frames arrive on the shared-memory channels
-  (:mod:`rpv_async.node._chlinks`) and are filed by frame number for the DPM as their
+  (:mod:`rpv_async.node._channel_links`) and are filed by frame number for the DPM as their
   descriptor is decoded; stale ones are released at once (credit).
 * **DPM** (process): at FSS t it is due frame ``t - lag`` (lag from the plan); it runs the two
   sync checks and the node's error mode (:mod:`rpv_async.node._modes`) and runs ``user`` in a
@@ -43,8 +43,8 @@ from rpv_async import wire
 from rpv_async._exceptions import NodeFailed, RpvError, TaskError
 from rpv_async.clock import Clock, MonotonicClock, VsyncClock, monotonic_clock
 from rpv_async.config import Connection, ErrorMode, Plan, build_plan
-from rpv_async.node._chlinks import ChannelLinks
-from rpv_async.node._links import ReceivedFrame
+from rpv_async.node._channel_links import ChannelLinks
+from rpv_async.node._linktypes import ReceivedFrame
 from rpv_async.node._liveness import PEER_STALLED, Liveness
 from rpv_async.node._peer_loss import PeerLoss
 from rpv_async.node._task import (

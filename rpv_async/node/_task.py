@@ -30,7 +30,7 @@ import importlib
 import importlib.util
 import threading
 from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -350,15 +350,6 @@ class AsyncInputs(Mapping[str, Any]):
 
     def __len__(self) -> int:
         return len(self._values)
-
-
-@dataclass
-class TaskState:
-    """What the node keeps for a running task (internal)."""
-
-    definition: TaskDef
-    state: Any = None
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 def readonly(array: NDArray[Any]) -> NDArray[Any]:

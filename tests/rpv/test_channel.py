@@ -46,6 +46,7 @@ class Recorder(LinkHandler):
 
     def on_async(self, link: Link, name: str, value: Any, ts: float) -> None:
         self.events.append(("async", name, value))
+        self.changed.set()
 
     def on_closed(self, link: Link, exc: BaseException | None) -> None:
         self.closed.append((link, exc))
@@ -204,21 +205,23 @@ async def test_round_robin_and_latest_policy(net, producer) -> None:
 
 
 async def test_control_fss_and_async_ride_the_links(net, producer) -> None:
-    pos = producer.add_async_output("pos")
     cons, link = await _consumer(net, 2)
     cons2 = Endpoint(cluster="test", pc=3, secret=SECRET, handler=Recorder())
-    alink = await net.connect("1", cons2, output="pos", input="pos", num=2)
     clink = await net.connect("1", cons2)  # control only
     assert clink.kind == "control" and clink.name == "1->3"
     server_side = {lk.kind: lk for lk in producer.links if lk.peer_pc == 3}
     server_side["control"].send_fss(7, 123.5)
     server_side["control"].send_control("epoch", {"t0": 1.0})
+    for v in range(2):  # async data rides the control link, every value in order
+        server_side["control"].send_async("pos", {"v": v}, float(v))
     rec = cons2.handler
     assert isinstance(rec, Recorder)
-    while len(rec.events) < 4:
+    while sum(e[0] == "async" for e in rec.events) < 2:
         rec.changed.clear()
         await rec.changed.wait()
     assert ("fss", 7, 123.5) in rec.events and ("control", "epoch", {"t0": 1.0}) in rec.events
+    assert [e for e in rec.events if e[0] == "async"] == [("async", "pos", {"v": 0}),
+                                                          ("async", "pos", {"v": 1})]
     # upstream direction: a consumer reports to its producer
     link.send_control("done", {"frames": 3})
     prec = producer.handler
@@ -227,35 +230,8 @@ async def test_control_fss_and_async_ride_the_links(net, producer) -> None:
         prec.changed.clear()
         await prec.changed.wait()
     assert ("link", 2, "frames") in prec.events
-    for v in range(4):
-        pos.send({"v": v}, ts=float(v))
-    value, ts = await alink.async_input.wait(3)  # type: ignore[union-attr]
-    assert alink.async_input is not None
-    assert alink.async_input.values() == [({"v": 2}, 2.0), ({"v": 3}, 3.0)]
-    assert (value, ts) == ({"v": 3}, 3.0)
     await cons.aclose()
     await cons2.aclose()
-
-
-async def test_async_sender_never_blocks_latest_value_wins() -> None:
-    net = MemoryNetwork()
-    prod = Endpoint(cluster="test", pc=1, secret=SECRET)
-    pos = prod.add_async_output("pos")
-    net.listen("1", prod)
-    cons = Endpoint(cluster="test", pc=2, secret=SECRET)
-    alink = await net.connect("1", cons, output="pos", num=1)
-    (server_link,) = prod.links
-    server_link.transport.high_water = 0  # every unread byte makes the link "busy"
-    for v in range(100):
-        pos.send(v)  # synchronous: nothing is delivered in between
-    assert alink.async_input is not None
-    value, _ = await alink.async_input.wait(0)
-    while alink.async_input.latest() is None or alink.async_input.latest()[0] != 99:
-        await alink.async_input.wait()
-    assert pos.statistics()["dropped"]["superseded"] == 98
-    assert alink.async_input.count == 2  # the first value, then the latest one
-    await cons.aclose()
-    await prod.aclose()
 
 
 @pytest.mark.parametrize(

@@ -1,5 +1,5 @@
-"""Types the node runtime shares between its data plane (:mod:`rpv_async.node._chlinks`)
-and its DPM (:mod:`rpv_async.node._modes`).
+"""Types the node runtime shares between its data plane
+(:mod:`rpv_async.node._channel_links`) and its DPM (:mod:`rpv_async.node._modes`).
 
 The node moves frames only through :mod:`rpv_async.channel` (memfd shared memory and a
 descriptor over a Unix socket on one host, the payload received straight into the consumer's

@@ -31,7 +31,7 @@ from rpv_async._exceptions import HandshakeError, TransportError
 from rpv_async.channel import Endpoint, InputChannel, Link, LinkHandler, OutputChannel
 from rpv_async.channel import ReceivedFrame as ChannelFrame
 from rpv_async.config import Connection, ConsumerPlan, DelaySpec, OutputRef, Plan
-from rpv_async.node._links import (
+from rpv_async.node._linktypes import (
     CONNECT_TIMEOUT,
     FrameMeta,
     ReceivedFrame,
@@ -188,10 +188,9 @@ class ChannelLinks:
             return None
         output, input_name = want.get("output"), want.get("input")
         oplan = self.plan.node(self.pc).outputs.get(str(output))
-        if oplan is None or oplan.is_async != (kind == "async"):
-            return f"PC {self.pc} has no {kind} output {output!r} in the plan"
-        if (peer, input_name) not in oplan.consumer_pairs and not (
-                kind == "async" and any(c.pc == peer for c in oplan.consumers)):
+        if oplan is None or oplan.is_async:  # async data rides the control links
+            return f"PC {self.pc} has no sync output {output!r} in the plan"
+        if (peer, input_name) not in oplan.consumer_pairs:
             return (f"{peer}.{input_name} is not a planned consumer of {self.pc}.{output} "
                     f"(planned: {', '.join(f'{p}.{i}' for p, i in oplan.consumer_pairs)})")
         if any(lk.output_name == output and lk.input_name == input_name for lk in open_links):

@@ -2,8 +2,8 @@
 
 The public API is re-exported here; everything else is internal. Layers, lowest first:
 ``config`` (connection file) → ``wire`` (sans-I/O codec) → ``transport`` → ``channel``
-(shared-memory buffers and credits) → ``node`` (DRM/DPM/DSM/FSM service) → ``launcher`` /
-``cli``. A lower layer never imports an upper one, and nothing here imports ``mocap`` or cv2.
+(shared-memory buffers and credits) → ``node`` (DRM/DPM/DSM/FSM service) → ``tasks`` (the
+built-in ``rpv.*`` tasks) → ``launcher`` / ``cli``. A lower layer never imports an upper one, and nothing here imports ``mocap`` or cv2.
 
 Test doubles (fake clock, in-memory transports, a whole-cluster harness) live in
 ``rpv_async.testing``.
@@ -11,6 +11,9 @@ Test doubles (fake clock, in-memory transports, a whole-cluster harness) live in
 
 from __future__ import annotations
 
+# The built-in ``rpv.*`` tasks register with the node's registry on import (the node layer
+# never imports the task layer above it).
+from rpv_async import tasks as _tasks  # noqa: F401
 from rpv_async._exceptions import (
     BufferPoolError,
     ConfigError,
@@ -44,6 +47,7 @@ from rpv_async.node import (
     NodeCounters,
     NodeResult,
     Outputs,
+    TaskContext,
     TaskDef,
     Verdict,
     invoke,
@@ -52,6 +56,7 @@ from rpv_async.node import (
     resolve_task,
     run_node,
     task,
+    task_context,
 )
 
 __version__ = "0.1.0"
@@ -81,6 +86,7 @@ __all__ = [
     "ProtocolError",
     "RpvError",
     "SimResult",
+    "TaskContext",
     "TaskDef",
     "TaskError",
     "TransportError",
@@ -97,4 +103,5 @@ __all__ = [
     "run_node",
     "simulate",
     "task",
+    "task_context",
 ]

@@ -59,22 +59,22 @@ KEYWORDS: tuple[str, ...] = ("mocap.capture", "mocap.integrate", "mocap.output",
 # Module attributes too, so that a connection file can name a task as ``mocap.nodes:capture``
 # (rpv_async imports the module on demand) without anything importing this package first.
 capture = TaskDef(
-    "mocap.capture", capture_user, capture_pre, capture_post,  # type: ignore[arg-type]
+    "mocap.capture", capture_user, capture_pre, capture_post,
     doc="capture one camera (studio, session or live source) and track its 2-D blobs",
     args_model=CaptureArgs,
 )
 track2d = TaskDef(
-    "mocap.track2d", track2d_user, capture_pre, capture_post,  # type: ignore[arg-type]
+    "mocap.track2d", track2d_user, capture_pre, capture_post,
     doc="track the 2-D blobs of frames captured by another node",
     args_model=CaptureArgs,
 )
 integrate = TaskDef(
-    "mocap.integrate", integrate_user, integrate_pre, integrate_post,  # type: ignore[arg-type]
+    "mocap.integrate", integrate_user, integrate_pre, integrate_post,
     doc="3-D points, viewpoint selection, filter, IK, occlusion prediction, run folder",
     args_model=IntegrateArgs,
 )
 output = TaskDef(
-    "mocap.output", output_user, output_pre, output_post,  # type: ignore[arg-type]
+    "mocap.output", output_user, output_pre, output_post,
     doc="write the run folder's points and report from a pose input",
     args_model=OutputArgs,
 )

@@ -54,6 +54,7 @@ from mocap.nodes._layout import decode_views, encode_blobs
 from mocap.nodes._stats import StageClock, at_low_priority, single_threaded
 from mocap.offline import RunInput, open_input
 from mocap.pipeline import aged_prediction
+from rpv_async.node import AsyncInputs, Inputs, Outputs
 
 __all__ = ["CameraState", "capture_post", "capture_pre", "capture_user", "track2d_user"]
 
@@ -228,8 +229,8 @@ def _prediction(
     return uv, visible | unknown
 
 
-def _track(state: CameraState, image: NDArray[np.uint8], outputs: Any, async_inputs: Any,
-           frame: int) -> None:
+def _track(state: CameraState, image: NDArray[np.uint8], outputs: Outputs,
+           async_inputs: AsyncInputs, frame: int) -> None:
     with state.clock.stage("track"):
         uv, visible = _prediction(state, async_inputs, frame)
         if uv is not None:
@@ -239,7 +240,8 @@ def _track(state: CameraState, image: NDArray[np.uint8], outputs: Any, async_inp
     state.tracked += 1
 
 
-def capture_user(inputs: Any, outputs: Any, async_inputs: Any, state: CameraState) -> None:
+def capture_user(inputs: Inputs, outputs: Outputs, async_inputs: AsyncInputs,
+                 state: CameraState) -> None:
     """One frame: capture (and track) camera ``state.cam``."""
     frame = int(outputs.frame)
     state.clock.frame()
@@ -264,7 +266,8 @@ def capture_user(inputs: Any, outputs: Any, async_inputs: Any, state: CameraStat
         _track(state, image, outputs, async_inputs, frame)
 
 
-def track2d_user(inputs: Any, outputs: Any, async_inputs: Any, state: CameraState) -> None:
+def track2d_user(inputs: Inputs, outputs: Outputs, async_inputs: AsyncInputs,
+                 state: CameraState) -> None:
     """One frame: track the image on input ``image`` (from a ``mocap.capture`` node)."""
     image = inputs["image"]
     state.clock.frame()

@@ -48,6 +48,7 @@ from mocap.nodes._layout import decode_blobs, encode_pose, encode_views
 from mocap.nodes._stats import StageClock, single_threaded
 from mocap.offline import RunInput
 from mocap.pipeline import FrameResult, Integrator
+from rpv_async.node import AsyncInputs, Inputs, Outputs, TaskContext, task_context
 
 __all__ = [
     "INJECTED_DROP",
@@ -75,7 +76,7 @@ class IntegrateState:
     mosaic: bool = False
     mosaic_every: int = 1
     expected: int = 0
-    node: Any = None
+    context: TaskContext | None = None  # None outside a node (a test calling pre)
     latencies: list[float] = field(default_factory=list)
     absent: list[int] = field(default_factory=list)
     results: list[FrameResult] = field(default_factory=list)
@@ -107,10 +108,10 @@ def integrate_pre(args: dict[str, Any]) -> IntegrateState:
         options["foot_model"] = bool(args["foot_model"])
     # The cameras track frame f with the prediction made after frame f - 1 - lag (this
     # node runs lag frames behind them): the foot model must compare with that one.
-    me = getattr(args.get("_node"), "me", None)
+    context = task_context(args)
     integrator = Integrator(pipe.cameras, fps=fps, model=pipe.integrator.model,
                             mode=mode,  # type: ignore[arg-type]
-                            views_lag=int(getattr(me, "lag", 1)), **options)
+                            views_lag=1 if context is None else context.lag, **options)
     share = float(args.get("drop_share", 0.0))
     if not 0.0 <= share < 1.0:
         raise ValueError(f"drop_share: expected a fraction in [0, 1), got {share!r}")
@@ -120,7 +121,7 @@ def integrate_pre(args: dict[str, Any]) -> IntegrateState:
     _warm_up(state)
     state.absent = [0] * len(state.cameras)
     state.expected = int(args.get("_frames") or 0)
-    state.node = args.get("_node")
+    state.context = context
     if args.get("stream"):
         from mocap.stream import PoseStreams
 
@@ -164,7 +165,8 @@ def _gathered(value: Any, n: int) -> list[Any]:
     return [value] + [None] * (n - 1)
 
 
-def integrate_user(inputs: Any, outputs: Any, async_inputs: Any, state: IntegrateState) -> None:
+def integrate_user(inputs: Inputs, outputs: Outputs, async_inputs: AsyncInputs,
+                   state: IntegrateState) -> None:
     """One frame: fuse the cameras that arrived, fit, predict, send the prediction back."""
     if state.started is None:
         state.started = time.monotonic()
@@ -191,7 +193,7 @@ def integrate_user(inputs: Any, outputs: Any, async_inputs: Any, state: Integrat
             state.run.add(state.results[-1], images)
 
 
-def _integrate(inputs: Any, outputs: Any, state: IntegrateState) -> None:
+def _integrate(inputs: Inputs, outputs: Outputs, state: IntegrateState) -> None:
     c = len(state.cameras)
     blobs = _gathered(inputs["blobs"], c)
     uv = np.full((c, 6, 2), np.nan)
@@ -233,12 +235,10 @@ def _integrate(inputs: Any, outputs: Any, state: IntegrateState) -> None:
     state.results.append(result)
 
 
-def _async_outputs(state: IntegrateState) -> set[str]:
-    node = state.node
-    spec = getattr(node, "spec", None)
-    if spec is None:
-        return {"predicted", "visibility"}
-    return {name for name, o in spec.outputs.items() if o.is_async}
+def _async_outputs(state: IntegrateState) -> frozenset[str]:
+    if state.context is None:
+        return frozenset({"predicted", "visibility"})
+    return state.context.async_outputs
 
 
 def _stats(state: IntegrateState) -> Any:
@@ -249,11 +249,10 @@ def _stats(state: IntegrateState) -> Any:
     # A camera's frames that did not arrive are not drops of this node (it went on with the
     # others): they are reported per camera, as frames missing at integration.
     missing = {name: n for name, n in zip(names, state.absent, strict=True)}
-    counters = getattr(state.node, "counters", None)
-    if counters is not None:
-        own = dict(counters.dropped())
+    if state.context is not None:
+        own = state.context.dropped()
         if own:
-            drops[f"pc{state.node.pc}"] = own
+            drops[f"pc{state.context.pc}"] = own
     expected = state.expected or len(state.results)
     wall = None if state.started is None else time.monotonic() - state.started
     return RunStats(frames_expected=expected, wall_s=wall,
@@ -357,7 +356,8 @@ def output_pre(args: dict[str, Any]) -> OutputState:
                        expected=int(args.get("_frames") or 0))
 
 
-def output_user(inputs: Any, outputs: Any, async_inputs: Any, state: OutputState) -> None:
+def output_user(inputs: Inputs, outputs: Outputs, async_inputs: AsyncInputs,
+                state: OutputState) -> None:
     """One frame: keep the integration node's pose."""
     pose = inputs["pose"]
     if pose is None:

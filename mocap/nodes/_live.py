@@ -24,6 +24,7 @@ from typing import Any
 
 from mocap.offline import RunInput
 from mocap.pipeline import Pipeline
+from rpv_async.node import task_context
 
 __all__ = ["check_image_output", "open_calibrated", "open_live_camera"]
 
@@ -199,8 +200,8 @@ def open_live_camera(args: dict[str, Any], camera: int) -> tuple[RunInput, Any]:
 def check_image_output(args: dict[str, Any], frame_shape: tuple[int, ...], what: str) -> None:
     """Fail in ``pre`` when the node's ``image`` output cannot hold this camera's frames
     (it would otherwise fail every frame), naming both sizes and the fix."""
-    node = args.get("_node")
-    spec = getattr(getattr(node, "spec", None), "outputs", {}).get("image")
+    context = task_context(args)
+    spec = None if context is None else context.outputs.get("image")
     if spec is None:
         return
     shape = tuple(int(v) for v in spec.shape)

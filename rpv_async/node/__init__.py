@@ -6,6 +6,7 @@ for the sync checks and error modes, and :mod:`rpv_async.node._task` for what ``
 
 from __future__ import annotations
 
+from rpv_async.node._context import TaskContext, task_context
 from rpv_async.node._invoke import invoke, run_node
 from rpv_async.node._service import Node, NodeResult
 from rpv_async.node._task import (
@@ -32,6 +33,7 @@ __all__ = [
     "NodeCounters",
     "NodeResult",
     "Outputs",
+    "TaskContext",
     "TaskDef",
     "Verdict",
     "check_args",
@@ -41,4 +43,5 @@ __all__ = [
     "resolve_task",
     "run_node",
     "task",
+    "task_context",
 ]

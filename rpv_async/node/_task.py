@@ -16,7 +16,9 @@ once after the last frame. ``user`` is written like still-image code:
 
 Keywords: ``@task("my.keyword")`` registers a user function (with optional ``pre``/``post``);
 a keyword of the form ``package.module:name`` is imported on demand; ``rpv.*`` keywords are
-the built-in tasks of :mod:`rpv_async.tasks`.
+the built-in tasks of :mod:`rpv_async.tasks`, one layer up: they register through this
+module when ``rpv_async`` is imported (its ``__init__`` imports them), so nothing here
+imports that layer.
 
 Arguments: a task may declare ``args_model``, a pydantic model of its ``args:`` block (extra
 keys forbidden); :func:`check_args` validates a node's args against it when the node starts,
@@ -71,7 +73,7 @@ class TaskDef:
     passes over small frames: tens of microseconds), that never blocks or sleeps, and that
     does not need ``outputs.cancelled`` to stop early: while it runs the node receives and
     sends nothing, and the two thread hand-offs it saves (~25 us each here, and the GIL
-    ping-pong) cost more than the work. ``$RPV_INLINE=0`` runs every task in the worker.
+    ping-pong) cost more than the work.
 
     ``args_model``: a pydantic model of the task's ``args`` (see :func:`check_args`);
     ``None`` accepts any args unchecked.
@@ -157,7 +159,6 @@ def register(definition: TaskDef) -> None:
 
 def registered_tasks() -> dict[str, TaskDef]:
     """A snapshot of the registry (keyword → definition), built-ins included."""
-    importlib.import_module("rpv_async.tasks")
     with _LOCK:
         return dict(_REGISTRY)
 
@@ -165,13 +166,10 @@ def registered_tasks() -> dict[str, TaskDef]:
 def resolve_task(keyword: str) -> TaskDef:
     """The task for a connection-file keyword.
 
-    ``rpv.*`` loads the built-ins; ``module:attr`` imports ``module`` and takes ``attr``,
+    ``rpv.*`` are the built-ins; ``module:attr`` imports ``module`` and takes ``attr``,
     which may be a :class:`TaskDef`, a function registered with :func:`task`, or a plain user
     function. Raises ``LookupError`` naming the keyword when nothing matches.
     """
-    if keyword.startswith("rpv."):
-        # Built-ins live one layer up (rpv_async.tasks registers through this module).
-        importlib.import_module("rpv_async.tasks")
     with _LOCK:
         found = _REGISTRY.get(keyword)
     if found is not None:

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from rpv_async.node._context import TaskContext, task_context
 from rpv_async.node._task import AsyncInputs, Inputs, Outputs, TaskDef, register
 from rpv_async.node._verdict import percentiles
 from rpv_async.tasks.examples import noise
@@ -133,18 +134,23 @@ def classify(arr: NDArray[Any], frame: int) -> str:
     return "other"
 
 
+def _frame_sizes(context: TaskContext) -> list[tuple[int, int]]:
+    """``(bytes of one frame, frames held)`` per sync output and per input source."""
+    sizes = [(o.nbytes, 1) for o in context.sync_outputs.values()]
+    conn = context.connection
+    if conn is not None:
+        for ispec in conn.node(context.pc).inputs.values():
+            sizes += [(conn.output(ref).nbytes, ispec.frames) for ref in ispec.sources]
+    return sizes
+
+
 def _warm(args: dict[str, Any]) -> None:
     """Build the pattern caches for this node's frame sizes now (``pre`` runs in the user
     thread, before the epoch), so frame 0 does not pay for them."""
-    node: Any = args.get("_node")
-    spec = getattr(node, "spec", None)
-    conn = getattr(node, "conn", None)
-    if spec is None or conn is None:
+    context = task_context(args)
+    if context is None:
         return
-    sizes = {o.nbytes for o in spec.outputs.values() if not o.is_async}
-    for ispec in spec.inputs.values():
-        sizes |= {conn.output(ref).nbytes for ref in ispec.sources}
-    for n in sizes:
+    for n in {n for n, _ in _frame_sizes(context)}:
         scratch = np.zeros(n, np.uint8)
         fill_pattern(scratch, 0)
         check_pattern(scratch, 0)
@@ -157,15 +163,10 @@ INLINE_MAX_BYTES = 512 * 1024
 
 
 def _frame_bytes(args: dict[str, Any]) -> int | None:
-    node: Any = args.get("_node")
-    spec = getattr(node, "spec", None)
-    conn = getattr(node, "conn", None)
-    if spec is None or conn is None:
+    context = task_context(args)
+    if context is None:
         return None
-    total = sum(o.nbytes for o in spec.outputs.values() if not o.is_async)
-    for ispec in spec.inputs.values():
-        total += sum(conn.output(ref).nbytes * ispec.frames for ref in ispec.sources)
-    return int(total)
+    return sum(n * k for n, k in _frame_sizes(context))
 
 
 def _cheap(args: dict[str, Any]) -> bool:

@@ -35,20 +35,20 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from rpv_async.config import TileLayout, merge_layout, split_layout, tile_name
+from rpv_async.config import Connection, TileLayout, merge_layout, split_layout, tile_name
+from rpv_async.node._context import task_context
 from rpv_async.node._task import AsyncInputs, Inputs, Outputs, TaskDef, register
 from rpv_async.tasks.examples import FrameFunction, resolve_function
 
 __all__: list[str] = []
 
 
-def _conn_pc(args: dict[str, Any], task: str) -> tuple[Any, int]:
-    node: Any = args.get("_node")
-    conn = getattr(node, "conn", None)
-    if conn is None:
+def _conn_pc(args: dict[str, Any], task: str) -> tuple[Connection, int]:
+    context = task_context(args)
+    if context is None or context.connection is None:
         raise ValueError(f"{task}: needs to run inside a node (its layout comes from the "
                          "connection file)")
-    return conn, int(args["_pc"])
+    return context.connection, context.pc
 
 
 def _one(value: Any) -> Any:

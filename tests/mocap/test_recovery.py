@@ -173,20 +173,17 @@ def test_the_foot_model_uses_the_prediction_the_cameras_had_one_frame_late() -> 
     from mocap.nodes._camera import capture_pre, capture_user
     from mocap.nodes._integrate import integrate_pre, integrate_user
     from rpv_async.channel import FrameMeta
-    from rpv_async.node import AsyncInputs, AsyncValue, Inputs, Outputs
+    from rpv_async.config import OutputSpec
+    from rpv_async.node import AsyncInputs, AsyncValue, Inputs, Outputs, TaskContext
 
     frames = 40
     studio = {"cameras": 6, "motion": "turn", "seed": 0, "frames": frames, "_frames": frames}
     cams = [capture_pre({**studio, "_pc": pc}) for pc in range(1, 7)]
 
-    class Node:  # what integrate_pre reads of the node: its async outputs and its lag
-        class spec:
-            outputs = {"views": type("Async", (), {"is_async": True})()}
-
-        class me:
-            lag = 1
-
-    integ = integrate_pre({**studio, "_frame_rate": 30.0, "_node": Node()})
+    # What integrate_pre reads of its node: its async outputs and its lag.
+    context = TaskContext(pc=7, keyword="mocap.integrate", frame_rate=30.0, frames=frames,
+                          lag=1, outputs={"views": OutputSpec(shape=(1,), is_async=True)})
+    integ = integrate_pre({**studio, "_frame_rate": 30.0, "_context": context})
     sent: dict[str, object] = {}
     history: list[object] = []
     for frame in range(frames):

@@ -97,3 +97,42 @@ def test_module_function_keyword(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_unknown_keywords_say_what_is_wrong(keyword: str, match: str) -> None:
     with pytest.raises(LookupError, match=match):
         resolve_task(keyword)
+
+
+async def test_a_task_gets_a_typed_context_not_the_node() -> None:
+    # pre sees the node through a read-only TaskContext in args["_context"]; post reads
+    # the live drop counters through it (this node skips every 4th frame).
+    from rpv_async.config import build_plan, load_connection
+    from rpv_async.node import AsyncInputs, Inputs, Outputs, TaskContext, task_context
+    from rpv_async.testing import run_cluster
+
+    conn = load_connection(DATA / "two_node_small.yaml")
+    seen: dict[str, object] = {}
+
+    def pre(args: dict[str, object]) -> TaskContext:
+        context = task_context(args)
+        assert context is not None and "_node" not in args
+        seen.update(args=args, context=context)
+        return context
+
+    def user(inputs: Inputs, outputs: Outputs, async_inputs: AsyncInputs,
+             context: TaskContext) -> None:
+        if inputs.frame % 4 == 0:
+            outputs.skip("every_fourth")
+
+    def post(context: TaskContext) -> dict[str, object]:
+        return {"dropped": context.dropped()}
+
+    results = await run_cluster(conn, frames=20, tasks={2: TaskDef("rpv.sink", user, pre, post)})
+    context = seen["context"]
+    assert isinstance(context, TaskContext)
+    assert (context.pc, context.keyword, context.frame_rate, context.frames) == (
+        2, "rpv.sink", 30.0, 20)
+    assert context.lag == build_plan(conn).node(2).lag == 1
+    assert context.connection is conn and context.sync_outputs == {}
+    assert context.async_outputs == frozenset()
+    args = seen["args"]
+    assert isinstance(args, dict)
+    assert (args["_pc"], args["_frames"], args["_frame_rate"]) == (2, 20, 30.0)
+    assert results[2].summary["post"] == {"dropped": {"every_fourth": 5}}
+    assert task_context({"_pc": 2}) is None  # pre called by hand, outside a node

@@ -219,7 +219,7 @@ def _loop_timer(loop: asyncio.AbstractEventLoop) -> _LoopTimer | None:
     except KeyError:
         pass
     timer: _LoopTimer | None = None
-    if _LIBC is not None and os.environ.get("RPV_TIMERFD", "1") != "0":
+    if _LIBC is not None:
         try:
             timer = _LoopTimer(loop)
         except (OSError, NotImplementedError, RuntimeError):

@@ -15,9 +15,8 @@ on a connection file this script writes to a temporary directory. Sections:
 Every run also prints, per node, CPU ms per frame of the whole process and of its event-loop
 thread (the node summary's ``cpu``: getrusage / thread_time from the epoch to its last
 verdict), so the runtime's own cost is visible; the latency section prints the 3-deep
-arrival (PC 3) on its own line. Environment switches for A/B runs in one session:
-``RPV_INLINE=0`` (every task in the worker thread), ``RPV_FSS_YIELD=0`` (no yield after
-forwarding an FSS), ``RPV_TIMERFD=0`` (the clock's helper thread instead of a timerfd).
+arrival (PC 3) on its own line. (The runtime's A/B switches -- inline built-ins, the yield
+after forwarding an FSS, the timerfd clock -- are settled and gone: docs/runtime.md.)
 
 Figures come from one run; this 2-core machine is shared, so expect noise and compare the
 load average printed with them. Usage::

@@ -3,7 +3,8 @@
 ::
 
     rpv-node --pc N FILE [--frames N] [--mode MODE] [--trace PATH] [--perfetto PATH]
-             [--status] [--run-dir DIR] [--secret-file PATH] [--realtime] [-v]
+             [--status] [--run-dir DIR] [--secret-file PATH] [--realtime] [--restart-lost]
+             [--profile-dir DIR] [-v]
 
 The node reads FILE, finds PC N, runs the task registered under its keyword, and returns when
 the whole cluster has finished (or failed). The cluster secret comes from ``--secret-file``,
@@ -14,6 +15,11 @@ the whole cluster has finished (or failed). The cluster secret comes from ``--se
 chrome://tracing (see :mod:`rpv_async.trace`; ``rpv-trace merge`` joins the files of a
 cluster started by hand). ``--status`` prints machine-readable lines on stdout for ``rpv-sim``:
 ``RPV-STATUS {json}`` about twice a second and ``RPV-RESULT {json}`` at the end.
+The process switches (``--realtime``, ``--restart-lost``, ``--profile-dir``) become one
+:class:`~rpv_async.node.RuntimeOptions`, read here once and printed in the node summary
+(``options``). The environment it reads: ``$RPV_SECRET`` and ``$RPV_RUN_DIR`` (what
+``rpv-sim`` hands its children, see above) and ``$RPV_PROFILE_DIR`` (the default of
+``--profile-dir``); the table of every variable is in ``docs/runtime.md``.
 Exit status: 0 ok, 2 bad connection file (message, no traceback), 1 runtime failure,
 130 interrupted (SIGINT/SIGTERM).
 """
@@ -29,7 +35,7 @@ import os
 import signal
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import IO, Any
 
 from rpv_async import wire
@@ -37,6 +43,7 @@ from rpv_async._exceptions import ConfigError, HandshakeError, NodeFailed
 from rpv_async.config import load_connection
 from rpv_async.config._load import check_host
 from rpv_async.node._invoke import resolve_run_dir, resolve_secret, run_loop
+from rpv_async.node._options import RuntimeOptions
 from rpv_async.node._service import Node, NodeResult
 from rpv_async.node._verdict import Verdict
 from rpv_async.trace import TraceCollector, save
@@ -66,6 +73,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime", action="store_true",
                    help="run under SCHED_FIFO (needs CAP_SYS_NICE; a task that spins can "
                         "then starve the machine, up to the kernel's RT throttling)")
+    p.add_argument("--restart-lost", action="store_true",
+                   help="the launcher restarts lost optional nodes: re-open the links to a "
+                        "restarted peer (rpv-sim --restart-lost passes it on)")
+    p.add_argument("--profile-dir", default=None, metavar="DIR",
+                   help="profile the event-loop thread (cProfile) into DIR/pc<N>.prof; "
+                        "slows the node (default: $RPV_PROFILE_DIR)")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging")
     return p
 
@@ -82,10 +95,17 @@ async def _run(node: Node) -> NodeResult:
     return await node.run()
 
 
-def _profiler() -> cProfile.Profile | None:
-    """``$RPV_PROFILE_DIR``: profile the event-loop thread (cProfile) into
-    ``DIR/pc<N>.prof`` — to find the runtime's per-frame overhead; it slows the node."""
-    if not os.environ.get("RPV_PROFILE_DIR"):
+def runtime_options(args: argparse.Namespace, environ: Mapping[str, str]) -> RuntimeOptions:
+    """The node's :class:`RuntimeOptions` from the command line (and ``$RPV_PROFILE_DIR``
+    as the default of ``--profile-dir``): the one place they are read."""
+    return RuntimeOptions(restart_lost=args.restart_lost, realtime=args.realtime,
+                          profile_dir=args.profile_dir or environ.get("RPV_PROFILE_DIR") or None)
+
+
+def _profiler(options: RuntimeOptions) -> cProfile.Profile | None:
+    """``--profile-dir``: profile the event-loop thread (cProfile) into ``DIR/pc<N>.prof``
+    — to find the runtime's per-frame overhead; it slows the node."""
+    if options.profile_dir is None:
         return None
     profiler = cProfile.Profile()
     profiler.enable()
@@ -102,7 +122,8 @@ def _write_perfetto(collector: TraceCollector, node: Node, path: str) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    if args.realtime:
+    options = runtime_options(args, os.environ)
+    if options.realtime:
         # Before any thread starts: the worker and clock threads inherit the policy.
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
@@ -143,16 +164,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         node = Node(conn, args.pc, secret=secret, run_dir=resolve_run_dir(conn, args.run_dir),
                     mode=None if args.mode is None else args.mode,  # type: ignore[arg-type]
-                    on_verdict=on_verdict, on_progress=on_progress)
+                    on_verdict=on_verdict, on_progress=on_progress, options=options)
     except (ConfigError, LookupError) as exc:
         print(f"rpv-node: {exc}", file=sys.stderr)
         return EXIT_CONFIG
-    # The GIL switch interval bounds how long the event loop waits for a CPU-bound user
-    # thread (and vice versa). Python's 5 ms suits 30 fps; at 1000 fps try RPV_SWITCH_S=0.0005
-    # (on this shared machine neither setting measured better: see scripts/bench_cluster.py).
-    sys.setswitchinterval(float(os.environ.get("RPV_SWITCH_S", "0.005")))
     started = time.monotonic()
-    profiler = _profiler()
+    profiler = _profiler(options)
     try:
         result = run_loop(_run(node))
     except NodeFailed as exc:
@@ -166,9 +183,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             trace.close()
         if collector is not None:
             _write_perfetto(collector, node, args.perfetto)
-        if profiler is not None:
+        if profiler is not None and options.profile_dir is not None:
             profiler.disable()
-            profiler.dump_stats(os.path.join(os.environ["RPV_PROFILE_DIR"], f"pc{args.pc}.prof"))
+            profiler.dump_stats(os.path.join(options.profile_dir, f"pc{args.pc}.prof"))
     if args.status:
         _emit(sys.stdout, "RPV-RESULT", {"pc": result.pc, "ok": True,
                                          "summary": result.summary,

@@ -278,8 +278,6 @@ async def simulate(conn: Connection, file: str, *, frames: int | None = None,
     run_dir = tempfile.mkdtemp(prefix="rpv-", dir="/tmp")
     env = {**os.environ, "RPV_SECRET": secrets.token_hex(16), "RPV_RUN_DIR": run_dir,
            "PYTHONUNBUFFERED": "1", **node_thread_env(os.environ)}
-    if restart_lost:
-        env["RPV_RESTART_LOST"] = "1"  # the nodes re-open links to a restarted peer
     plan = build_plan(conn)
     procs = {pc: NodeProcess(pc, plan.node(pc).keyword, is_sink=plan.node(pc).is_sink,
                              optional=_optional(conn, pc),
@@ -389,6 +387,8 @@ async def simulate(conn: Connection, file: str, *, frames: int | None = None,
                "--status"]
         if frames is not None:
             cmd += ["--frames", str(frames)]
+        if restart_lost:  # the nodes re-open their links to a restarted peer
+            cmd.append("--restart-lost")
         if trace is not None:
             suffix = f".{np_.restarts}" if np_.restarts else ""
             cmd += ["--trace", os.path.join(run_dir, f"trace-{pc}{suffix}.jsonl")]

@@ -34,7 +34,6 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import logging
-import os
 import time
 from collections import Counter
 from dataclasses import dataclass
@@ -52,8 +51,6 @@ log = logging.getLogger(__name__)
 
 #: The ``skipped`` reason filed for frames a lost producer will never send.
 LOST = "lost"
-#: Set by ``rpv-sim --restart-lost``: every optional node counts as ``restart: true``.
-RESTART_ENV = "RPV_RESTART_LOST"
 #: A rejoining node's first FSS is this many ticks after the sync PC's latest: time for the
 #: ``epoch``/``rejoined`` messages to reach it and its consumers before its first frame.
 JOIN_AHEAD = 3
@@ -104,8 +101,8 @@ class PeerLoss:
     def restartable(self, pc: int) -> bool:
         """Whether a lost ``pc`` will be started again (``restart: true``, or the
         launcher's ``--restart-lost``): its peers then re-open their links to it."""
-        return pc in self.optional and (bool(getattr(self.node.conn.node(pc), "restart", False))
-                                        or os.environ.get(RESTART_ENV) == "1")
+        return pc in self.optional and (self.node.conn.node(pc).restart
+                                        or self.node.options.restart_lost)
 
     def gone(self, pc: int) -> bool:
         """Whether ``pc`` is lost now (and not rejoined)."""

@@ -44,8 +44,10 @@ from rpv_async._exceptions import NodeFailed, RpvError, TaskError
 from rpv_async.clock import Clock, MonotonicClock, VsyncClock, monotonic_clock
 from rpv_async.config import Connection, ErrorMode, Plan, build_plan
 from rpv_async.node._channel_links import ChannelLinks
+from rpv_async.node._context import TaskContext, task_args
 from rpv_async.node._linktypes import ReceivedFrame
 from rpv_async.node._liveness import PEER_STALLED, Liveness
+from rpv_async.node._options import RuntimeOptions
 from rpv_async.node._peer_loss import PeerLoss
 from rpv_async.node._task import (
     AsyncInputs,
@@ -61,9 +63,6 @@ from rpv_async.node._verdict import CpuMeter, NodeCounters, Verdict, percentiles
 __all__ = ["Node", "NodeResult"]
 
 log = logging.getLogger(__name__)
-
-#: ``0`` runs every task's ``user`` in the worker thread, even one declared ``inline``.
-INLINE_ENV = "RPV_INLINE"
 
 @dataclass
 class NodeResult:
@@ -89,20 +88,23 @@ class Node:
         clock: time source for the sync PC's vertical-sync clock.
         on_verdict: called with every :class:`Verdict` (``--trace``).
         on_progress: called about twice a second with :meth:`snapshot`.
+        options: the process's :class:`RuntimeOptions` (``rpv-node`` builds them).
     """
 
     START_MARGIN_S = 0.15
     #: Sync PC: seconds before each FSS deadline that the clock stops sleeping and spins on
-    #: the loop (bounded to 3 % of a period; see ``_clock_loop``). ``$RPV_EMIT_SPIN_MS``.
-    EMIT_SPIN_S = float(os.environ.get("RPV_EMIT_SPIN_MS", "1.0")) / 1000
+    #: the loop (bounded to 3 % of a period; see ``_clock_loop``).
+    EMIT_SPIN_S = 0.001
 
     def __init__(self, conn: Connection, pc: int, *, secret: bytes, run_dir: str | None,
                  task: TaskDef | None = None, frames: int | None = None,
                  clock: Clock = monotonic_clock, plan: Plan | None = None,
                  mode: ErrorMode | None = None,
                  on_verdict: Callable[[Verdict], None] | None = None,
-                 on_progress: Callable[[dict[str, Any]], None] | None = None) -> None:
+                 on_progress: Callable[[dict[str, Any]], None] | None = None,
+                 options: RuntimeOptions | None = None) -> None:
         self.conn = conn
+        self.options = options or RuntimeOptions()
         self.pc = pc
         self.plan = plan or build_plan(conn)
         self._residues: dict[int, tuple[tuple[tuple[int, int | None], ...], ...]] = {}
@@ -146,7 +148,6 @@ class Node:
             max_workers=1, thread_name_prefix=f"rpv-user-{pc}")
         self.state: Any = None
         self.inline = False  # decided at start-up (see _inline)
-        self._fss_yield = os.environ.get("RPV_FSS_YIELD", "1") != "0"  # see _fss
         self.cpu = CpuMeter()  # CPU seconds from the epoch to the last verdict
         self.post_result: dict[str, Any] | None = None
         self.vsync: VsyncClock | None = None
@@ -230,15 +231,11 @@ class Node:
             self.links.send_fss(pc, t, due)
         for pc in self.peer_loss.extra_fss_to:  # sync PC: nodes whose forwarders are lost
             self.links.send_fss(pc, t, due)
-        if self._fss_yield and self.me.fss_to:
+        if self.me.fss_to:
             # Unix-socket sends wake the reader with the "sync" hint: the kernel may queue
             # it on our CPU, behind the work of this tick that we are about to do. Yielding
             # once lets a successor queued here forward the FSS first; ~1 us when nothing
-            # else is runnable (an idle machine puts the reader on the idle CPU anyway).
-            # 4-stage pipeline at 30 fps, 3-deep arrival p50, loaded shared host: 0.80 and
-            # 0.86 ms with, 1.22 and 1.40 without (workers in threads); later, with inline
-            # built-ins, 0.76 and 0.62 with, 0.69 and 0.72 without: a gain under some
-            # loads, no loss seen. ``$RPV_FSS_YIELD=0`` turns it off.
+            # else is runnable (measured: docs/runtime.md, "FSS hops").
             os.sched_yield()
         self.peer_loss.on_fss(t)
         self.last_fss_at = now
@@ -491,7 +488,8 @@ class Node:
         s: dict[str, Any] = {"pc": self.pc, "keyword": self.spec.keyword,
                              "error_mode": str(self.mode), "lag": self.me.lag,
                              **self.counters.summary(), "stale_frames": self.stale,
-                             "links": self.links.statistics()}
+                             "links": self.links.statistics(),
+                             "options": self.options.summary()}
         if self.me.is_sync and self.epoch is not None and self.finished_at is not None:
             s["run_s"] = round(self.finished_at - self.epoch, 4)
         if self.vsync is not None:
@@ -584,8 +582,9 @@ class Node:
                 watcher = tg.create_task(self._watch_fatal(), name="fatal")
                 await self._race(self.links.start())
                 drm = tg.create_task(self.links.run_drm(), name="DRM")
-                args = {**self.spec.args, "_pc": self.pc, "_frames": self.frames,
-                        "_frame_rate": self.rate, "_node": self}
+                args = task_args(self.spec.args, TaskContext.of_node(
+                    self.conn, self.pc, lag=self.me.lag, frames=self.frames,
+                    drop_counts=self.counters.dropped))
                 args = check_args(self.task, args, pc=self.pc)
                 self.inline = self._inline(args)
                 if self.task.pre is not None:
@@ -682,7 +681,7 @@ class Node:
 
     def _inline(self, args: dict[str, Any]) -> bool:
         """Whether ``user`` runs on the loop thread (:attr:`TaskDef.inline`)."""
-        if os.environ.get(INLINE_ENV, "1") == "0" or self.task.user is None:
+        if self.task.user is None:
             return False
         inline = self.task.inline
         return bool(inline(args)) if callable(inline) else bool(inline)

@@ -115,3 +115,35 @@ async def test_timerfd_waits_complete_in_deadline_order_and_survive_a_cancel() -
     cancelled.cancel()
     await asyncio.gather(*tasks)
     assert order == [0, 1, 2]
+
+
+async def test_without_timerfd_the_timer_thread_serves_the_waits(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # Where timerfd is missing (not Linux, or timerfd_create fails) the loop has no timerfd
+    # and a helper thread completes the waits: never early, in deadline order, and a
+    # cancelled wait leaves the others served.
+    import rpv_async.clock as clock_module
+
+    monkeypatch.setattr(clock_module, "_LIBC", None)
+    loop = asyncio.get_running_loop()
+    monkeypatch.delitem(clock_module._LOOP_TIMERS, loop, raising=False)
+    assert _loop_timer(loop) is None
+    clock = MonotonicClock()
+    await clock.wait_until(time.monotonic() + 0.001)  # the helper thread is up
+    base = time.monotonic()
+    order: list[int] = []
+
+    async def wait(i: int, offset: float) -> None:
+        await clock.wait_until(base + offset)
+        assert time.monotonic() >= base + offset
+        order.append(i)
+
+    # 30 ms apart: the order holds unless this shared machine stalls the loop that long.
+    cancelled = asyncio.ensure_future(clock.wait_until(base + 0.01))
+    tasks = [asyncio.ensure_future(wait(i, off))
+             for i, off in ((2, 0.09), (0, 0.03), (1, 0.06))]
+    await asyncio.sleep(0)
+    cancelled.cancel()
+    await asyncio.gather(*tasks)
+    assert order == [0, 1, 2]
+    clock_module._LOOP_TIMERS.pop(loop, None)  # this loop's "no timerfd" is the test's

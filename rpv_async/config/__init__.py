@@ -39,6 +39,7 @@ from rpv_async.config._plan import (
     OutputPlan,
     PathPlan,
     Plan,
+    TransportKind,
     build_plan,
 )
 
@@ -62,6 +63,7 @@ __all__ = [
     "PathPlan",
     "Plan",
     "TileLayout",
+    "TransportKind",
     "build_plan",
     "load_connection",
     "loads_connection",

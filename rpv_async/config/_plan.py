@@ -6,6 +6,12 @@ sources, its deadline, the consumers of each output, per edge the transport, and
 source→sink path's expected latency. The node runtime and the launcher read the plan; they
 never re-derive the graph. Pure data, no I/O, and no import of the node runtime.
 
+Transport: the plan is the one place that decides how two nodes talk (:meth:`Plan.transport`,
+frame edges and control links alike); the node only carries it out. ``"local"`` (Unix socket
+and shared memory) when both nodes have the same ``host`` (both unset included) and the
+nodes have a directory for their sockets (``build_plan(conn, local_sockets=...)``; without
+one every link is TCP, on 127.0.0.1 within a host); ``"tcp"`` otherwise.
+
 Timing model (units: frame times, ``1 / cluster.frame_rate`` seconds):
 
 * A *source* node has no sync inputs; the sync PC drives it and it processes frame t on
@@ -36,9 +42,9 @@ from rpv_async.config._forms import FormPlan, describe_forms
 from rpv_async.config._models import Connection, ErrorMode, NodeSpec, OutputRef
 
 __all__ = ["ConsumerPlan", "EdgePlan", "InputPlan", "NodePlan", "OutputPlan", "PathPlan",
-           "Plan", "build_plan"]
+           "Plan", "TransportKind", "build_plan"]
 
-Transport = Literal["local", "tcp"]
+TransportKind = Literal["local", "tcp"]
 
 
 def _in_share(frame: int, residue: int | None, modulus: int) -> bool:
@@ -82,8 +88,8 @@ class OutputPlan:
 
 @dataclass(frozen=True)
 class EdgePlan:
-    """One producer→consumer link. ``transport`` ``"local"`` = Unix socket + shared memory
-    (both nodes' ``host`` equal, including both unset), ``"tcp"`` otherwise.
+    """One producer→consumer link. ``transport``: :meth:`Plan.transport` of its two nodes
+    (``"local"`` = Unix socket + shared memory, ``"tcp"``).
 
     ``residue``/``modulus``: the edge carries only frames with ``t % modulus == residue``
     (round robin, or a producer that itself gets only those frames); ``None``/1 = all.
@@ -93,7 +99,7 @@ class EdgePlan:
     consumer: int
     input: str
     is_async: bool
-    transport: Transport
+    transport: TransportKind
     nbytes: int
     residue: int | None = None
     modulus: int = 1
@@ -179,7 +185,8 @@ class PathPlan:
 class Plan:
     """The derived view of a connection: nodes by PC, all edges, paths, topological order.
 
-    ``warnings``: legal but probably unintended things (an output nobody reads, a window
+    ``local_sockets``: same-host links may use Unix sockets (the nodes have a run
+    directory); see :meth:`transport`. ``warnings``: legal but probably unintended things (an output nobody reads, a window
     with no spare buffer), one sentence each; ``rpv-conn check`` prints them. ``forms``: the
     parallel forms found (gather, temporal round robin and merge, spatial split and merge,
     function fan-out and join; :mod:`rpv_async.config._forms`).
@@ -192,11 +199,17 @@ class Plan:
     order: tuple[int, ...]
     warnings: tuple[str, ...] = ()
     forms: tuple[FormPlan, ...] = ()
+    local_sockets: bool = True
 
     def node(self, pc: int) -> NodePlan:
         """The plan of node ``pc`` (``ConfigError`` ``unknown_pc`` when absent)."""
         self.connection.node(pc)
         return self.nodes[pc]
+
+    def transport(self, a: int, b: int) -> TransportKind:
+        """How nodes ``a`` and ``b`` talk, frames and control alike (the module docstring)."""
+        nodes = self.connection.nodes
+        return _transport(nodes[a], nodes[b], local_sockets=self.local_sockets)
 
     def edges_into(self, pc: int, *, is_async: bool | None = None) -> tuple[EdgePlan, ...]:
         """Edges consumed by ``pc`` (sync, async or both)."""
@@ -209,12 +222,15 @@ class Plan:
                      and (is_async is None or e.is_async == is_async))
 
 
-def _transport(a: NodeSpec, b: NodeSpec) -> Transport:
-    return "local" if a.host == b.host else "tcp"
+def _transport(a: NodeSpec, b: NodeSpec, *, local_sockets: bool) -> TransportKind:
+    return "local" if local_sockets and a.host == b.host else "tcp"
 
 
-def build_plan(conn: Connection) -> Plan:
-    """Derive the :class:`Plan` of a validated connection (pure; see the module doc)."""
+def build_plan(conn: Connection, *, local_sockets: bool = True) -> Plan:
+    """Derive the :class:`Plan` of a validated connection (pure; see the module doc).
+
+    ``local_sockets=False``: the nodes have no directory for Unix sockets, so every link is
+    TCP (a node started without a run directory)."""
     nodes = conn.nodes
     sync = conn.cluster.sync
     preds: dict[int, set[int]] = {pc: set() for pc in nodes}
@@ -312,11 +328,15 @@ def build_plan(conn: Connection) -> Plan:
         for name, ispec in nodes[pc].inputs.items():
             for ref in ispec.sources:
                 carried = edge_frames[(ref, pc, name)]
-                edges.append(EdgePlan(ref, pc, name, False, _transport(nodes[ref.pc], nodes[pc]),
+                edges.append(EdgePlan(ref, pc, name, False,
+                                      _transport(nodes[ref.pc], nodes[pc],
+                                                 local_sockets=local_sockets),
                                       conn.output(ref).nbytes, _single(carried), carried[0]))
         for name, aspec in nodes[pc].async_inputs.items():
             for ref in aspec.sources:
-                edges.append(EdgePlan(ref, pc, name, True, _transport(nodes[ref.pc], nodes[pc]),
+                edges.append(EdgePlan(ref, pc, name, True,
+                                      _transport(nodes[ref.pc], nodes[pc],
+                                                 local_sockets=local_sockets),
                                       conn.output(ref).nbytes))
 
     paths = []
@@ -329,7 +349,7 @@ def build_plan(conn: Connection) -> Plan:
         frames = lag[sink] + deadline[sink]
         paths.append(PathPlan(tuple(chain), frames, frames * frame_ms))
     return Plan(conn, node_plans, tuple(edges), tuple(paths), tuple(order),
-                _warnings(conn, node_plans), describe_forms(conn, node_plans))
+                _warnings(conn, node_plans), describe_forms(conn, node_plans), local_sockets)
 
 
 def _warnings(conn: Connection, plans: Mapping[int, NodePlan]) -> tuple[str, ...]:

@@ -12,6 +12,11 @@ One :class:`~rpv_async.channel.Endpoint` per node:
 * FSS, async data and start-up/completion messages ride control links, one per pair of PCs
   that talk (the higher PC dials the lower).
 
+Which transport a link uses is the plan's decision (:meth:`rpv_async.config.Plan.transport`);
+this module only carries it out: :attr:`ChannelLinks.transports` maps each kind to how to
+listen and how to dial (a new transport adds a row there, its listener and connector in
+:mod:`rpv_async.channel` / :mod:`rpv_async.transport`, and the plan's rule).
+
 When a peer that will be restarted is lost (``optional`` + ``restart``), :meth:`reconnect`
 re-opens, in the background, the links that the restarted peer's start-up waits for.
 """
@@ -23,14 +28,14 @@ import contextlib
 import logging
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from typing import Any
 
 from rpv_async import wire
 from rpv_async._exceptions import HandshakeError, TransportError
 from rpv_async.channel import Endpoint, InputChannel, Link, LinkHandler, OutputChannel
 from rpv_async.channel import ReceivedFrame as ChannelFrame
-from rpv_async.config import Connection, ConsumerPlan, DelaySpec, OutputRef, Plan
+from rpv_async.config import Connection, ConsumerPlan, DelaySpec, OutputRef, Plan, TransportKind
 from rpv_async.node._linktypes import (
     CONNECT_TIMEOUT,
     FrameMeta,
@@ -168,6 +173,15 @@ class ChannelLinks:
         self._drm_tg: asyncio.TaskGroup | None = None
         self._reconnects: dict[int, asyncio.Task[None]] = {}
         self._closing = False
+        #: How each transport of the plan is listened on and dialled.
+        self.transports: dict[TransportKind, tuple[
+            Callable[[], Awaitable[None]],
+            Callable[[int, dict[str, Any]], Awaitable[Link]]]] = {
+                "local": (self._listen_local, self._dial_local),
+                "tcp": (self._listen_tcp, self._dial_tcp)}
+        if run_dir is None and any(plan.transport(pc, p) == "local" for p in self._related()):
+            raise ValueError(f"PC {pc}: the plan has Unix-socket links but the node has no "
+                             "run directory (build the plan with local_sockets=False)")
 
     def _authorize(self, peer: int, want: dict[str, Any]) -> str | None:
         """Admit an authenticated peer only for a link the plan has (issue 17: an insider
@@ -206,19 +220,31 @@ class ChannelLinks:
         return self.peers | {c.pc for p in self.outputs.values() for c in p.consumers} | {
             e.source.pc for e in self.edges}
 
-    def _local(self, pc: int) -> bool:
-        return self.run_dir is not None and self.conn.node(pc).host == self.node.host
+    # -- the transports (the plan chooses; these carry it out) ----------------------------
+    async def _listen_local(self) -> None:
+        assert self.run_dir is not None
+        self._sock_path = os.path.join(self.run_dir, f"{self.pc}.sock")
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(self._sock_path)
+        await self.ep.listen_unix(self._sock_path)
+
+    async def _listen_tcp(self) -> None:
+        await self.ep.listen_tcp(self.node.host or "127.0.0.1", self.conn.tcp_port(self.pc))
+
+    async def _dial_local(self, pc: int, want: dict[str, Any]) -> Link:
+        assert self.run_dir is not None
+        return await self.ep.connect_unix(os.path.join(self.run_dir, f"{pc}.sock"), **want)
+
+    async def _dial_tcp(self, pc: int, want: dict[str, Any]) -> Link:
+        return await self.ep.connect_tcp(self.conn.node(pc).host or "127.0.0.1",
+                                         self.conn.tcp_port(pc), **want)
 
     async def start(self) -> None:
         """Listen, connect to every peer (retrying until it listens), and wait until every
         expected peer has connected to us."""
-        if self.run_dir is not None:
-            self._sock_path = os.path.join(self.run_dir, f"{self.pc}.sock")
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(self._sock_path)
-            await self.ep.listen_unix(self._sock_path)
-        if any(not self._local(p) for p in self._related()):
-            await self.ep.listen_tcp(self.node.host or "127.0.0.1", self.conn.tcp_port(self.pc))
+        kinds = {self.plan.transport(self.pc, p) for p in self._related()}
+        for kind in sorted(kinds):
+            await self.transports[kind][0]()
         dials = [self._dial(p, {}) for p in sorted(self.peers) if p < self.pc]
         for edge in self.edges:
             spec = self.conn.output(edge.source)
@@ -240,15 +266,10 @@ class ChannelLinks:
 
     async def _dial(self, pc: int, want: dict[str, Any], edge: _Edge | None = None) -> None:
         deadline = time.monotonic() + CONNECT_TIMEOUT
+        dial = self.transports[self.plan.transport(self.pc, pc)][1]
         while True:
             try:
-                if self._local(pc):
-                    assert self.run_dir is not None
-                    link = await self.ep.connect_unix(os.path.join(self.run_dir, f"{pc}.sock"),
-                                                      **want)
-                else:
-                    link = await self.ep.connect_tcp(self.conn.node(pc).host or "127.0.0.1",
-                                                     self.conn.tcp_port(pc), **want)
+                link = await dial(pc, want)
                 break
             except HandshakeError:
                 raise

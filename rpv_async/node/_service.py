@@ -106,7 +106,9 @@ class Node:
         self.conn = conn
         self.options = options or RuntimeOptions()
         self.pc = pc
-        self.plan = plan or build_plan(conn)
+        # The plan decides every link's transport; without a run directory there are no
+        # Unix sockets, so it plans TCP for every link.
+        self.plan = plan or build_plan(conn, local_sockets=run_dir is not None)
         self._residues: dict[int, tuple[tuple[tuple[int, int | None], ...], ...]] = {}
         self.me = self.plan.node(pc)
         self.spec = conn.node(pc)

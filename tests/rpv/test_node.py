@@ -222,3 +222,27 @@ async def test_progress_snapshots_wait_for_the_middle_of_a_frame_period() -> Non
             assert 0.0 < delay <= period
     finally:
         node.executor.shutdown()
+
+
+async def test_without_a_run_directory_the_plan_sends_every_link_over_tcp() -> None:
+    # The plan decides the transport; a node without a run directory has no Unix sockets,
+    # so its plan says TCP for every link and the node carries that out (copying links).
+    import socket
+
+    with socket.socket() as probe:  # three free-looking ports in a row, from a free one
+        probe.bind(("127.0.0.1", 0))
+        base = probe.getsockname()[1]
+    base = base if base + 3 < 65536 else 40000
+    conn = loads_connection(f"""\
+cluster: {{name: tcp_only, frame_rate: 60, sync: 0, frames: 12, base_port: {base}}}
+nodes:
+  0: {{keyword: rpv.sync}}
+  1: {{keyword: rpv.source, outputs: {{out: {{shape: [64], dtype: uint8}}}}}}
+  2: {{keyword: rpv.sink, inputs: {{in: {{from: 1.out}}}}}}
+""")
+    nodes = [Node(conn, pc, secret=b"s", run_dir=None) for pc in sorted(conn.nodes)]
+    assert {n.plan.transport(a, b) for n in nodes for a in range(3) for b in range(3)} == {"tcp"}
+    results = await asyncio.wait_for(asyncio.gather(*(n.run() for n in nodes)), 60)
+    sink = results[2].summary
+    assert sink["processed"] == 12 and sink["post"]["pattern_errors"] == 0
+    assert sink["links"]["inputs"]["1.out->in"]["mode"] == "copy"  # payload over TCP

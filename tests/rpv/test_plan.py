@@ -143,6 +143,12 @@ nodes:
     unset = build_plan(load_connection(CONFIGS / "pipeline_2node.yaml"))
     assert {e.transport for e in unset.edges} == {"local"}
     assert unset.nodes[2].port == 47002
+    # One decision for frame edges and control links alike, and none without socket room.
+    assert plan.transport(1, 2) == "local" and plan.transport(0, 3) == "tcp"
+    assert plan.transport(0, 4) == "local"  # both hosts unset
+    no_dir = build_plan(loads_connection(text), local_sockets=False)
+    assert {e.transport for e in no_dir.edges} == {"tcp"}
+    assert {no_dir.transport(a, b) for a in range(6) for b in range(6)} == {"tcp"}
 
 
 def test_camera_as_sync_node_drives_its_consumers() -> None:

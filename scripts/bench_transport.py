@@ -288,7 +288,7 @@ async def _consume(link: Link, mode: str, count: int) -> dict[str, Any]:
             now = time.monotonic()
             if i >= count // 10:  # warm-up
                 lat.append((now - frame.sent_ts) * 1e6)
-                lat_decode.append((frame.received_ts - frame.sent_ts) * 1e6)
+                lat_decode.append((frame.arrival - frame.sent_ts) * 1e6)
             frame.release()
         return {"hop_latency_us": {"p50": _pct(lat, 50), "p99": _pct(lat, 99)},
                 "hop_latency_at_decode_us": {"p50": _pct(lat_decode, 50)}}

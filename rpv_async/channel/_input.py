@@ -51,6 +51,8 @@ class InputChannel:
         self._callback: Callable[[ReceivedFrame], None] | None = None
         self._closed: BaseException | None = None
         self.is_closed = False
+        #: Copied to every frame's ``source`` (the consumer's tag for this edge).
+        self.source: Any = None
         # statistics
         self.frames = 0
         self.bytes = 0
@@ -160,7 +162,7 @@ class InputChannel:
         flags = h.flags
         meta = FrameMeta(h.frame, h.capture_ts, h.hops, flags & ~FLAG_SHM if flags else 0)
         frame = ReceivedFrame(meta, self._ro[index], index, h.sent_ts, now, self.edge,
-                              self._release_cb)
+                              self._release_cb, self.source)
         self.frames += 1
         self.bytes += self._nbytes
         self.last_latency = now - h.sent_ts

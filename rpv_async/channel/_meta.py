@@ -40,21 +40,26 @@ class ReceivedFrame:
     shared-memory send buffer, across hosts a view of our own receive buffer. It stays valid
     until :meth:`release`, which returns the buffer (sends the CREDIT); after that the producer
     may overwrite it. ``release`` is idempotent and may be called from any thread (e.g. a
-    worker running the user task); everything else belongs to the event-loop thread. ``sent_ts`` is when the producer published
-    it and ``received_ts`` when it became readable here (``time.monotonic()`` seconds).
+    worker running the user task); everything else belongs to the event-loop thread.
+    ``sent_ts`` is when the producer published it and ``arrival`` when it became readable
+    here (``time.monotonic()`` seconds; a consumer that delays a frame on purpose may move
+    it). ``source`` is the tag the consumer put on its :class:`InputChannel` (the node: the
+    producer output the edge comes from), so the node files this object as it is.
     """
 
-    __slots__ = ("_release", "array", "edge", "index", "meta", "received_ts", "released",
-                 "sent_ts")
+    __slots__ = ("_release", "arrival", "array", "edge", "index", "meta", "released",
+                 "sent_ts", "source")
 
     def __init__(self, meta: FrameMeta, array: NDArray[Any], index: int, sent_ts: float,
-                 received_ts: float, edge: str, release: Callable[[ReceivedFrame], None]) -> None:
+                 arrival: float, edge: str, release: Callable[[ReceivedFrame], None],
+                 source: Any = None) -> None:
         self.meta = meta
         self.array = array
         self.index = index
         self.sent_ts = sent_ts
-        self.received_ts = received_ts
+        self.arrival = arrival
         self.edge = edge
+        self.source = source
         self.released = False
         self._release = release
 

@@ -118,10 +118,12 @@ class OutputChannel:
                 return slot
 
     def publish(self, slot: WriteSlot, meta: FrameMeta, *,
-                to: Iterable[Link] | None = None) -> int:
+                to: Iterable[Link] | None = None,
+                hops: list[tuple[int, float]] | None = None) -> int:
         """Send the frame in ``slot`` to every consumer (or only those in ``to``, e.g. for
         round-robin distribution). Never blocks. Returns how many consumers it went to; the
-        slot is free again once each has released it (at once when 0).
+        slot is free again once each has released it (at once when 0). ``hops``: sent
+        instead of ``meta.hops`` (the node adds its own hop without copying ``meta``).
         """
         # Once per frame on the producer's loop: attribute lookups hoisted, each header
         # encoded at most once per mode however many consumers there are.
@@ -132,6 +134,8 @@ class OutputChannel:
             link for link in to if link in subscribers]
         spec = self.spec
         now = time.monotonic()
+        if hops is None:
+            hops = meta.hops
         shm_header: bytes | None = None
         copy_header: bytes | None = None
         sent = 0
@@ -140,13 +144,13 @@ class OutputChannel:
                 if link.mode == "shm":
                     if shm_header is None:
                         shm_header = encode_frame_header(
-                            meta.frame, meta.capture_ts, meta.hops, meta.flags | FLAG_SHM,
+                            meta.frame, meta.capture_ts, hops, meta.flags | FLAG_SHM,
                             spec.shape, spec.dtype, index, now, 0)
                     link._send_frame(shm_header, None)
                 else:
                     if copy_header is None:
                         copy_header = encode_frame_header(
-                            meta.frame, meta.capture_ts, meta.hops, meta.flags,
+                            meta.frame, meta.capture_ts, hops, meta.flags,
                             spec.shape, spec.dtype, index, now, spec.nbytes)
                     link._send_frame(copy_header, self._views[index])
             except TransportError:

@@ -34,7 +34,6 @@ from typing import Any
 from rpv_async import wire
 from rpv_async._exceptions import HandshakeError, TransportError
 from rpv_async.channel import Endpoint, InputChannel, Link, LinkHandler, OutputChannel
-from rpv_async.channel import ReceivedFrame as ChannelFrame
 from rpv_async.config import Connection, ConsumerPlan, DelaySpec, OutputRef, Plan, TransportKind
 from rpv_async.node._linktypes import (
     CONNECT_TIMEOUT,
@@ -78,13 +77,12 @@ class _Port:
         caller's ``meta`` is left as it is); returns how many consumers it went to."""
         hops = [*meta.hops, (self.pc, time.monotonic())]
         self.sent += 1
-        out = FrameMeta(meta.frame, meta.capture_ts, hops, meta.flags)
         # Only the planned consumers (a link from anyone else holding the secret gets
         # nothing); with broadcast every one of them, without per-frame routing.
         wanted = self.pairs if self.broadcast else {
             (c.pc, c.input) for c in self.consumers if c.gets(meta.frame)}
         to = [lk for lk in self.channel.subscribers if (lk.peer_pc, lk.input_name) in wanted]
-        return self.channel.publish(slot, out, to=to)
+        return self.channel.publish(slot, meta, to=to, hops=hops)
 
     def warm(self) -> None:
         """Touch every slot's pages (page faults now, not on frame 0)."""
@@ -332,6 +330,7 @@ class ChannelLinks:
         is closed, and returns nothing before, the callback taking every frame)."""
         assert edge.link is not None and edge.link.input is not None
         channel: InputChannel = edge.link.input
+        channel.source = edge.source  # every frame of this edge says where it came from
         channel.set_callback(lambda frame: self._file(edge, frame))
         try:
             while True:
@@ -341,20 +340,18 @@ class ChannelLinks:
         finally:
             channel.set_callback(None)
 
-    def _file(self, edge: _Edge, frame: ChannelFrame) -> None:
+    def _file(self, edge: _Edge, frame: ReceivedFrame) -> None:
         edge.received += 1
-        ours = ReceivedFrame(frame.meta, frame.array, edge.source, frame.received_ts,
-                             frame.release)
         delay = edge.delay
         if delay is not None and frame.meta.frame in delay.frames:
             # Fault injection: this edge delivers the chosen frames late.
-            def late(f: ReceivedFrame = ours, name: str = edge.input_name) -> None:
+            def late(f: ReceivedFrame = frame, name: str = edge.input_name) -> None:
                 f.arrival = time.monotonic()
                 self.on_frame(name, f)
 
             asyncio.get_running_loop().call_later(delay.ms / 1000.0, late)
             return
-        self.on_frame(edge.input_name, ours)
+        self.on_frame(edge.input_name, frame)
 
     def send_fss(self, pc: int, t: int, due: float) -> None:
         link = self.control.get(pc)

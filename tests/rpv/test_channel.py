@@ -100,7 +100,7 @@ async def test_frames_arrive_in_order_intact_and_read_only(net, producer) -> Non
         assert not frame.array.flags.writeable
         with pytest.raises(ValueError):
             frame.array[0, 0, 0] = 1
-        assert frame.received_ts >= frame.sent_ts
+        assert frame.arrival >= frame.sent_ts
         frame.release()
         frame.release()  # idempotent
     stats = link.input.statistics()

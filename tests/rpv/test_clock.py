@@ -92,14 +92,9 @@ async def test_real_clock_never_wakes_early() -> None:
     await clock.wait_until(time.monotonic() - 1.0)  # a past deadline returns at once
 
 
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="timerfd is Linux-only")
-async def test_timerfd_waits_complete_in_deadline_order_and_survive_a_cancel() -> None:
-    # The loop's timerfd (one wake-up per wait, no helper thread) serves concurrent waits:
-    # each returns at or after its own deadline, in deadline order, whatever order they
-    # were armed in; a cancelled wait that was the armed one leaves the others served.
-    loop = asyncio.get_running_loop()
-    assert _loop_timer(loop) is not None
-    clock = MonotonicClock()
+async def _waits_in_deadline_order(clock: MonotonicClock, step: float) -> list[int]:
+    """Three concurrent waits ``step`` apart armed out of order, plus one cancelled while it
+    is the earliest: the order in which the three return (each checked never early)."""
     base = time.monotonic()
     order: list[int] = []
 
@@ -108,20 +103,27 @@ async def test_timerfd_waits_complete_in_deadline_order_and_survive_a_cancel() -
         assert time.monotonic() >= base + offset
         order.append(i)
 
-    cancelled = asyncio.ensure_future(clock.wait_until(base + 0.0005))
-    tasks = [asyncio.ensure_future(wait(i, off))
-             for i, off in ((2, 0.003), (0, 0.001), (1, 0.002))]
+    cancelled = asyncio.ensure_future(clock.wait_until(base + step / 2))
+    tasks = [asyncio.ensure_future(wait(i, (i + 1) * step)) for i in (2, 0, 1)]
     await asyncio.sleep(0)  # every wait armed
     cancelled.cancel()
     await asyncio.gather(*tasks)
-    assert order == [0, 1, 2]
+    return order
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="timerfd is Linux-only")
+async def test_timerfd_waits_complete_in_deadline_order_and_survive_a_cancel() -> None:
+    # The loop's timerfd (one wake-up per wait, no helper thread) serves concurrent waits:
+    # each returns at or after its own deadline, in deadline order, whatever order they
+    # were armed in; a cancelled wait that was the armed one leaves the others served.
+    assert _loop_timer(asyncio.get_running_loop()) is not None
+    assert await _waits_in_deadline_order(MonotonicClock(), 0.001) == [0, 1, 2]
 
 
 async def test_without_timerfd_the_timer_thread_serves_the_waits(
         monkeypatch: pytest.MonkeyPatch) -> None:
     # Where timerfd is missing (not Linux, or timerfd_create fails) the loop has no timerfd
-    # and a helper thread completes the waits: never early, in deadline order, and a
-    # cancelled wait leaves the others served.
+    # and a helper thread completes the waits, with the same guarantees.
     import rpv_async.clock as clock_module
 
     monkeypatch.setattr(clock_module, "_LIBC", None)
@@ -130,20 +132,6 @@ async def test_without_timerfd_the_timer_thread_serves_the_waits(
     assert _loop_timer(loop) is None
     clock = MonotonicClock()
     await clock.wait_until(time.monotonic() + 0.001)  # the helper thread is up
-    base = time.monotonic()
-    order: list[int] = []
-
-    async def wait(i: int, offset: float) -> None:
-        await clock.wait_until(base + offset)
-        assert time.monotonic() >= base + offset
-        order.append(i)
-
     # 30 ms apart: the order holds unless this shared machine stalls the loop that long.
-    cancelled = asyncio.ensure_future(clock.wait_until(base + 0.01))
-    tasks = [asyncio.ensure_future(wait(i, off))
-             for i, off in ((2, 0.09), (0, 0.03), (1, 0.06))]
-    await asyncio.sleep(0)
-    cancelled.cancel()
-    await asyncio.gather(*tasks)
-    assert order == [0, 1, 2]
+    assert await _waits_in_deadline_order(clock, 0.03) == [0, 1, 2]
     clock_module._LOOP_TIMERS.pop(loop, None)  # this loop's "no timerfd" is the test's

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from rpv_async.node._context import TaskContext, task_context
 from rpv_async.node._invoke import invoke, run_node
+from rpv_async.node._options import RuntimeOptions
 from rpv_async.node._service import Node, NodeResult
 from rpv_async.node._task import (
     AsyncInputs,
@@ -33,6 +34,7 @@ __all__ = [
     "NodeCounters",
     "NodeResult",
     "Outputs",
+    "RuntimeOptions",
     "TaskContext",
     "TaskDef",
     "Verdict",

@@ -16,6 +16,7 @@ from typing import Any
 from rpv_async import wire
 from rpv_async._exceptions import HandshakeError
 from rpv_async.config import Connection, ErrorMode
+from rpv_async.node._options import RuntimeOptions
 from rpv_async.node._service import Node, NodeResult
 from rpv_async.node._task import PostFunc, PreFunc, TaskDef, UserFunc
 from rpv_async.node._verdict import Verdict
@@ -46,12 +47,14 @@ async def run_node(conn: Connection, pc: int, *, task: TaskDef | None = None,
                    mode: ErrorMode | str | None = None, frames: int | None = None,
                    secret: bytes | str | None = None, run_dir: str | None = None,
                    on_verdict: Callable[[Verdict], None] | None = None,
-                   on_progress: Callable[[dict[str, Any]], None] | None = None) -> NodeResult:
-    """Run node ``pc`` until the cluster completes; raises :class:`~rpv_async.NodeFailed`."""
+                   on_progress: Callable[[dict[str, Any]], None] | None = None,
+                   options: RuntimeOptions | None = None) -> NodeResult:
+    """Run node ``pc`` until the cluster completes; raises :class:`~rpv_async.NodeFailed`.
+    ``options``: the process's :class:`RuntimeOptions` (default: all off)."""
     node = Node(conn, pc, secret=resolve_secret(conn, secret),
                 run_dir=resolve_run_dir(conn, run_dir), task=task, frames=frames,
                 mode=None if mode is None else ErrorMode(mode), on_verdict=on_verdict,
-                on_progress=on_progress)
+                on_progress=on_progress, options=options)
     return await node.run()
 
 

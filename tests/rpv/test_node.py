@@ -246,3 +246,19 @@ nodes:
     sink = results[2].summary
     assert sink["processed"] == 12 and sink["post"]["pattern_errors"] == 0
     assert sink["links"]["inputs"]["1.out->in"]["mode"] == "copy"  # payload over TCP
+
+
+def test_rpv_node_reads_its_runtime_options_once_from_its_command_line() -> None:
+    from rpv_async.cli.node import _parser, runtime_options
+    from rpv_async.node import RuntimeOptions
+
+    plain = runtime_options(_parser().parse_args(["--pc", "1", "f.yaml"]), {})
+    assert plain == RuntimeOptions()
+    given = runtime_options(_parser().parse_args(
+        ["--pc", "1", "f.yaml", "--restart-lost", "--realtime", "--profile-dir", "/p"]),
+        {"RPV_PROFILE_DIR": "/env"})
+    assert given == RuntimeOptions(restart_lost=True, realtime=True, profile_dir="/p")
+    from_env = runtime_options(_parser().parse_args(["--pc", "1", "f.yaml"]),
+                               {"RPV_PROFILE_DIR": "/env"})
+    assert from_env.profile_dir == "/env"  # the documented default of --profile-dir
+    assert given.summary() == {"restart_lost": True, "realtime": True, "profile_dir": "/p"}

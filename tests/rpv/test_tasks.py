@@ -103,7 +103,14 @@ async def test_a_task_gets_a_typed_context_not_the_node() -> None:
     # pre sees the node through a read-only TaskContext in args["_context"]; post reads
     # the live drop counters through it (this node skips every 4th frame).
     from rpv_async.config import build_plan, load_connection
-    from rpv_async.node import AsyncInputs, Inputs, Outputs, TaskContext, task_context
+    from rpv_async.node import (
+        AsyncInputs,
+        Inputs,
+        Outputs,
+        RuntimeOptions,
+        TaskContext,
+        task_context,
+    )
     from rpv_async.testing import run_cluster
 
     conn = load_connection(DATA / "two_node_small.yaml")
@@ -135,4 +142,5 @@ async def test_a_task_gets_a_typed_context_not_the_node() -> None:
     assert isinstance(args, dict)
     assert (args["_pc"], args["_frames"], args["_frame_rate"]) == (2, 20, 30.0)
     assert results[2].summary["post"] == {"dropped": {"every_fourth": 5}}
+    assert results[2].summary["options"] == RuntimeOptions().summary()  # printed, defaults
     assert task_context({"_pc": 2}) is None  # pre called by hand, outside a node

@@ -3,17 +3,17 @@
 from __future__ import annotations
 
 import asyncio
+import functools
 import logging
-from collections.abc import Callable, Sequence
+from collections.abc import Awaitable, Callable, Sequence
 from typing import Any
 
 from rpv_async._exceptions import TransportError
 from rpv_async.channel._link import Link, LinkHandler
 from rpv_async.channel._output import OutputChannel
 from rpv_async.transport import (
-    TcpListener,
+    Listener,
     Transport,
-    UnixListener,
     connect_tcp,
     connect_unix,
     listen_tcp,
@@ -59,7 +59,7 @@ class Endpoint:
         #: Open links (handshake done), in the order they opened.
         self.links: list[Link] = []
         self._pending: set[Link] = set()
-        self._listeners: list[UnixListener | TcpListener] = []
+        self._listeners: list[Listener] = []
         self.refused = 0
         self._closed = False
         self._link_waiters: list[asyncio.Future[None]] = []
@@ -77,21 +77,26 @@ class Endpoint:
 
     # -- listening ----------------------------------------------------------------------
 
+    async def listen(self, start: Callable[[Callable[[Transport], Link]], Awaitable[Listener]]
+                     ) -> Listener:
+        """Accept consumers on the listener ``start(self.accept)`` makes — any transport's
+        ``listen_*`` with its address bound, e.g. ``functools.partial(listen_unix, path)``.
+        Returns it once ready; :meth:`aclose` closes it."""
+        listener = await start(self.accept)
+        self._listeners.append(listener)
+        log.info("endpoint.listening pc=%s address=%s", self.pc, listener.address)
+        return listener
+
     async def listen_unix(self, path: str) -> str:
         """Accept consumers on the Unix socket ``path`` (same host: shared-memory links).
         Returns the bound path once ready."""
-        listener = await listen_unix(path, self.accept)
-        self._listeners.append(listener)
-        log.info("endpoint.listening pc=%s unix=%s", self.pc, path)
-        return listener.address
+        return str((await self.listen(functools.partial(listen_unix, path))).address)
 
     async def listen_tcp(self, host: str, port: int) -> tuple[str, int]:
         """Accept consumers on exactly ``host:port`` (0 = any free port). Returns the bound
         ``(host, port)`` once ready."""
-        listener = await listen_tcp(host, port, self.accept)
-        self._listeners.append(listener)
-        log.info("endpoint.listening pc=%s tcp=%s:%s", self.pc, *listener.address)
-        return listener.address
+        address = (await self.listen(functools.partial(listen_tcp, host, port))).address
+        return str(address[0]), int(address[1])
 
     def accept(self, transport: Transport) -> Link:
         """Run the server side of the handshake on a new connection (any transport). The
@@ -160,8 +165,7 @@ class Endpoint:
         for listener in self._listeners:
             listener.close()
         for listener in self._listeners:
-            if isinstance(listener, TcpListener):
-                await listener.wait_closed()
+            await listener.wait_closed()
         self._listeners.clear()
         links = list(self.links) + list(self._pending)
         for link in links:

@@ -14,8 +14,9 @@ One :class:`~rpv_async.channel.Endpoint` per node:
 
 Which transport a link uses is the plan's decision (:meth:`rpv_async.config.Plan.transport`);
 this module only carries it out: :attr:`ChannelLinks.transports` maps each kind to how to
-listen and how to dial (a new transport adds a row there, its listener and connector in
-:mod:`rpv_async.channel` / :mod:`rpv_async.transport`, and the plan's rule).
+listen and how to dial. A new transport is its module in :mod:`rpv_async.transport`, the
+plan's rule (:func:`rpv_async.config._plan._transport`) and a row here; the channel layer
+takes any transport as it is (``Endpoint.listen`` / ``Endpoint.connect``).
 
 When a peer that will be restarted is lost (``optional`` + ``restart``), :meth:`reconnect`
 re-opens, in the background, the links that the restarted peer's start-up waits for.
@@ -25,13 +26,14 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
 import os
 import time
 from collections.abc import Awaitable, Callable
 from typing import Any
 
-from rpv_async import wire
+from rpv_async import transport, wire
 from rpv_async._exceptions import HandshakeError, TransportError
 from rpv_async.channel import Endpoint, InputChannel, Link, LinkHandler, OutputChannel
 from rpv_async.config import Connection, ConsumerPlan, DelaySpec, OutputRef, Plan, TransportKind
@@ -219,23 +221,26 @@ class ChannelLinks:
             e.source.pc for e in self.edges}
 
     # -- the transports (the plan chooses; these carry it out) ----------------------------
-    async def _listen_local(self) -> None:
+    def _sock(self, pc: int) -> str:
         assert self.run_dir is not None
-        self._sock_path = os.path.join(self.run_dir, f"{self.pc}.sock")
+        return os.path.join(self.run_dir, f"{pc}.sock")
+
+    async def _listen_local(self) -> None:
+        self._sock_path = self._sock(self.pc)
         with contextlib.suppress(FileNotFoundError):
             os.unlink(self._sock_path)
-        await self.ep.listen_unix(self._sock_path)
+        await self.ep.listen(functools.partial(transport.listen_unix, self._sock_path))
 
     async def _listen_tcp(self) -> None:
-        await self.ep.listen_tcp(self.node.host or "127.0.0.1", self.conn.tcp_port(self.pc))
+        await self.ep.listen(functools.partial(
+            transport.listen_tcp, self.node.host or "127.0.0.1", self.conn.tcp_port(self.pc)))
 
     async def _dial_local(self, pc: int, want: dict[str, Any]) -> Link:
-        assert self.run_dir is not None
-        return await self.ep.connect_unix(os.path.join(self.run_dir, f"{pc}.sock"), **want)
+        return await self.ep.connect(await transport.connect_unix(self._sock(pc)), **want)
 
     async def _dial_tcp(self, pc: int, want: dict[str, Any]) -> Link:
-        return await self.ep.connect_tcp(self.conn.node(pc).host or "127.0.0.1",
-                                         self.conn.tcp_port(pc), **want)
+        return await self.ep.connect(await transport.connect_tcp(
+            self.conn.node(pc).host or "127.0.0.1", self.conn.tcp_port(pc)), **want)
 
     async def start(self) -> None:
         """Listen, connect to every peer (retrying until it listens), and wait until every

@@ -174,7 +174,7 @@ class MemoryNetwork:
 
     async def connect(self, name: str, endpoint: Endpoint, **want: Any) -> Link:
         """Connect ``endpoint`` to the listener ``name``; ``want`` as for
-        :meth:`Endpoint.connect` (``output=``, ``input=``, ``shape=``, ``dtype=``, ``num=``)."""
+        :meth:`Endpoint.connect` (``output=``, ``input=``, ``shape=``, ``dtype=``)."""
         server = self._listeners.get(name)
         if server is None:
             raise TransportError("connection refused (nobody listens)", peer=f"memory:{name}")

@@ -7,18 +7,22 @@
 * ``rpv_async.testing.memory.MemoryTransport`` — in-process pair for tests (passes fds too).
 
 Listeners (:func:`listen_unix`, :func:`listen_tcp`) bind exactly the address given and return
-once ready, with the bound address in ``.address``.
+once ready, with the bound address in ``.address`` (the :class:`Listener` protocol). A new
+transport is a module here with its ``listen_*``/``connect_*``; an
+:class:`~rpv_async.channel.Endpoint` takes any of them (``Endpoint.listen``,
+``Endpoint.connect``), so the channel layer needs no change for it.
 """
 
 from __future__ import annotations
 
-from rpv_async.transport._base import HIGH_WATER, BytesLike, Receiver, Transport
+from rpv_async.transport._base import HIGH_WATER, BytesLike, Listener, Receiver, Transport
 from rpv_async.transport._tcp import TcpListener, TcpTransport, connect_tcp, listen_tcp
 from rpv_async.transport._unix import UnixListener, UnixTransport, connect_unix, listen_unix
 
 __all__ = [
     "HIGH_WATER",
     "BytesLike",
+    "Listener",
     "Receiver",
     "TcpListener",
     "TcpTransport",

@@ -100,6 +100,18 @@ class _PullReceiver:
         self._wake()
 
 
+class Listener(Protocol):
+    """What every transport's ``listen_*`` returns: its bound ``address``, ``close()`` (stop
+    accepting; open connections stay up) and ``wait_closed()``."""
+
+    @property
+    def address(self) -> Any: ...
+
+    def close(self) -> None: ...
+
+    async def wait_closed(self) -> None: ...
+
+
 class Transport(abc.ABC):
     """One end of a byte-stream connection. Subclasses implement the ``_``-methods."""
 

@@ -307,6 +307,9 @@ class UnixListener:
             if os.stat(self.address).st_ino == self._ino:
                 os.unlink(self.address)
 
+    async def wait_closed(self) -> None:
+        """Nothing to wait for: :meth:`close` is synchronous (the :class:`Listener` protocol)."""
+
 
 async def listen_unix(path: str, on_connection: Callable[[UnixTransport], object], *,
                       backlog: int = 64) -> UnixListener:

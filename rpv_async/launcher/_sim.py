@@ -122,7 +122,7 @@ class SimResult:
                                       losses=list(np_.lost), restarts=np_.restarts)
             if s.get("peer_loss"):
                 nodes[str(pc)]["peer_loss"] = s["peer_loss"]
-            for key in ("fss_arrival_late_ms", "clock_offset_ms", "clock_rtt_ms", "cpu"):
+            for key in ("fss_arrival_late_ms", "clock_offset_ms", "clock_rtt_ms", "cpu", "options"):
                 if key in s:
                     nodes[str(pc)][key] = s[key]
             if s.get("post"):

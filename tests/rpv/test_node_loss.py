@@ -122,6 +122,8 @@ async def test_a_restarted_source_rejoins_and_the_sink_takes_both_again(tmp_path
                                 restart_nice=0)  # (rpv-sim's +10 only slows the test)
     s = result.summary()
     assert result.ok and s["lost"] == [2]
+    # --restart-lost reached every node as a runtime option (once an environment variable).
+    assert s["nodes"]["3"]["options"]["restart_lost"] is True
     node2 = s["nodes"]["2"]
     assert node2["restarts"] == 1 and not node2["lost"] and node2["exit_code"] == 0
     loss = s["nodes"]["3"]["peer_loss"]

@@ -1,7 +1,9 @@
 """The node service (DRM, DPM, DSM, FSM), the task API (``invoke``) and the task registry.
 
 See :mod:`rpv_async.node._service` for the node's life cycle, :mod:`rpv_async.node._modes`
-for the sync checks and error modes, and :mod:`rpv_async.node._task` for what ``user`` gets.
+for the sync checks and error modes, :mod:`rpv_async.node._task` for what ``user`` gets,
+:mod:`rpv_async.node._context` for what a task knows of its node (:class:`TaskContext`) and
+:mod:`rpv_async.node._options` for the per-process :class:`RuntimeOptions`.
 """
 
 from __future__ import annotations

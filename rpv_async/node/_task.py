@@ -62,7 +62,9 @@ class TaskDef:
     """A registered task: the three functions of ``RPV_Invoke``.
 
     ``pre(args)`` gets the node's ``args`` from the connection file (plus ``"_pc"``,
-    ``"_frames"`` and ``"_frame_rate"``) and returns the state passed to ``user`` and
+    ``"_frames"``, ``"_frame_rate"`` and ``"_context"``, the node's
+    :class:`~rpv_async.node.TaskContext`: :func:`~rpv_async.node.task_context` reads it)
+    and returns the state passed to ``user`` and
     ``post``; without ``pre`` the state is the args dict itself. ``post(state)`` may return a
     JSON-able dict that is reported in the node's summary (``rpv.sink`` reports its checks).
     ``user=None`` makes a task that only takes part in synchronisation (``rpv.sync``).

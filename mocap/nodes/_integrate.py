@@ -146,7 +146,7 @@ def integrate_pre(args: dict[str, Any]) -> IntegrateState:
         if float(shed) < 0:
             raise ValueError(f"foot_model_shed: expected frame times >= 0 or null, got {shed!r}")
         state.shed_after_s = float(shed) / fps
-    state.due_after_s = int(getattr(me, "lag", 1)) / fps
+    state.due_after_s = (1 if context is None else context.lag) / fps
     _warm_up(state)
     state.absent = [0] * len(state.cameras)
     state.expected = int(args.get("_frames") or 0)

@@ -34,7 +34,7 @@ from rpv_async.config import Fallback, NodeSpec
 from rpv_async.node import _actions as act
 from rpv_async.node._actions import FULL_FAIL, FULL_WAIT, Action
 from rpv_async.node._book import Filed, FrameBook
-from rpv_async.node._links import FrameMeta, WriteSlot
+from rpv_async.node._linktypes import FrameMeta, WriteSlot
 from rpv_async.node._policy import FramePolicy, IncompleteData
 from rpv_async.node._task import Inputs, Outputs
 from rpv_async.node._verdict import Verdict

@@ -27,8 +27,8 @@ class FrameSync:
     """One node's FSM (see the module docstring)."""
 
     #: Sync PC: seconds before each FSS deadline that the clock stops sleeping and spins on
-    #: the loop (bounded to 3 % of a period; see :meth:`clock_loop`). ``$RPV_EMIT_SPIN_MS``.
-    EMIT_SPIN_S = float(os.environ.get("RPV_EMIT_SPIN_MS", "1.0")) / 1000
+    #: the loop (bounded to 3 % of a period; see :meth:`clock_loop`).
+    EMIT_SPIN_S = 0.001
 
     def __init__(self, node: Node) -> None:
         self.node = node
@@ -40,7 +40,6 @@ class FrameSync:
         self.last_fss_at: float | None = None  # when FSS ``last_fss`` arrived (monotonic s)
         self.late: list[float] = []  # per FSS tick seen: arrival (emission) minus due, s
         self.vsync: VsyncClock | None = None
-        self.yield_after_send = os.environ.get("RPV_FSS_YIELD", "1") != "0"  # see fss
 
     def on_fss(self, pc: int, t: int, due: float) -> None:
         """FSS ``t`` from PC ``pc``, called as it is decoded."""
@@ -64,11 +63,11 @@ class FrameSync:
             links.send_fss(pc, t, due)
         for pc in node.peer_loss.extra_fss_to:  # sync PC: nodes whose forwarders are lost
             links.send_fss(pc, t, due)
-        if self.yield_after_send and self.fss_to:
+        if self.fss_to:
             # Unix-socket sends wake the reader with the "sync" hint: the kernel may queue
             # it on our CPU, behind the work of this tick that we are about to do. Yielding
             # once lets a successor queued here forward the FSS first; ~1 us when nothing
-            # else is runnable (docs/runtime.md has the A/B). ``$RPV_FSS_YIELD=0``: off.
+            # else is runnable (measured: docs/runtime.md, "FSS hops").
             os.sched_yield()
         node.peer_loss.on_fss(t)
         self.last_fss_at = now

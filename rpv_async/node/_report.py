@@ -47,7 +47,8 @@ class NodeReport:
         s: dict[str, Any] = {"pc": node.pc, "keyword": node.spec.keyword,
                              "error_mode": str(node.mode), "lag": node.me.lag,
                              **node.counters.summary(), "stale_frames": node.dpm.stale,
-                             "links": node.links.statistics()}
+                             "links": node.links.statistics(),
+                             "options": node.options.summary()}
         if node.me.is_sync and node.epoch is not None and node.finished_at is not None:
             s["run_s"] = round(node.finished_at - node.epoch, 4)
         if node.fsm.vsync is not None:

@@ -6,7 +6,7 @@ node's :class:`~rpv_async.NodeFailed` reason. The node wires its rooms together:
 
 * **FSM** (:mod:`rpv_async.node._fsm`): receives FSS t, forwards it to its successors at
   once, then tells the DPM. On the sync PC the FSS comes from the vertical-sync clock.
-* **DRM** (:mod:`rpv_async.node._chlinks`, :mod:`rpv_async.node._book`): frames arrive on
+* **DRM** (:mod:`rpv_async.node._channel_links`, :mod:`rpv_async.node._book`): frames arrive on
   the shared-memory channels and are filed by frame number as their descriptor is decoded;
   stale ones are released at once (credit).
 * **DPM and DSM**: the frame policy (:mod:`rpv_async.node._policy`, sans-I/O: events in,
@@ -32,7 +32,6 @@ import concurrent.futures
 import contextlib
 import gc
 import logging
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -42,12 +41,14 @@ from rpv_async._exceptions import NodeFailed, RpvError, TaskError
 from rpv_async.clock import Clock, monotonic_clock
 from rpv_async.config import Connection, ErrorMode, Plan, build_plan
 from rpv_async.node._book import DueFrames, FrameBook
-from rpv_async.node._chlinks import ChannelLinks
+from rpv_async.node._channel_links import ChannelLinks
+from rpv_async.node._context import TaskContext, task_args
 from rpv_async.node._control import ControlRoom
 from rpv_async.node._dpm import DpmDriver
 from rpv_async.node._fsm import FrameSync
 from rpv_async.node._judge import Judge
 from rpv_async.node._liveness import Liveness
+from rpv_async.node._options import RuntimeOptions
 from rpv_async.node._peer_loss import PeerLoss
 from rpv_async.node._policy import PolicySettings, make_policy
 from rpv_async.node._report import NodeReport
@@ -64,10 +65,6 @@ from rpv_async.wire import ControlKind
 __all__ = ["Node", "NodeResult"]
 
 log = logging.getLogger(__name__)
-
-#: ``0`` runs every task's ``user`` in the worker thread, even one declared ``inline``.
-INLINE_ENV = "RPV_INLINE"
-
 
 @dataclass
 class NodeResult:
@@ -93,6 +90,7 @@ class Node:
         clock: time source for the sync PC's vertical-sync clock.
         on_verdict: called with every :class:`Verdict` (``--trace``).
         on_progress: called about twice a second with :meth:`snapshot`.
+        options: the process's :class:`RuntimeOptions` (``rpv-node`` builds them).
     """
 
     START_MARGIN_S = 0.15
@@ -102,10 +100,14 @@ class Node:
                  clock: Clock = monotonic_clock, plan: Plan | None = None,
                  mode: ErrorMode | None = None,
                  on_verdict: Callable[[Verdict], None] | None = None,
-                 on_progress: Callable[[dict[str, Any]], None] | None = None) -> None:
+                 on_progress: Callable[[dict[str, Any]], None] | None = None,
+                 options: RuntimeOptions | None = None) -> None:
         self.conn = conn
+        self.options = options or RuntimeOptions()
         self.pc = pc
-        self.plan = plan or build_plan(conn)
+        # The plan decides every link's transport; without a run directory there are no
+        # Unix sockets, so it plans TCP for every link.
+        self.plan = plan or build_plan(conn, local_sockets=run_dir is not None)
         self.me = self.plan.node(pc)
         self.spec = conn.node(pc)
         self.mode = mode or self.me.error_mode
@@ -239,8 +241,9 @@ class Node:
                 watcher = tg.create_task(self._watch_fatal(), name="fatal")
                 await self._race(self.links.start())
                 drm = tg.create_task(self.links.run_drm(), name="DRM")
-                args = {**self.spec.args, "_pc": self.pc, "_frames": self.frames,
-                        "_frame_rate": self.rate, "_node": self}
+                args = task_args(self.spec.args, TaskContext.of_node(
+                    self.conn, self.pc, lag=self.me.lag, frames=self.frames,
+                    drop_counts=self.counters.dropped))
                 args = check_args(self.task, args, pc=self.pc)
                 self.inline = self._inline(args)
                 self.dpm.set_inline(self.inline)
@@ -339,7 +342,7 @@ class Node:
 
     def _inline(self, args: dict[str, Any]) -> bool:
         """Whether ``user`` runs on the loop thread (:attr:`TaskDef.inline`)."""
-        if os.environ.get(INLINE_ENV, "1") == "0" or self.task.user is None:
+        if self.task.user is None:
             return False
         inline = self.task.inline
         return bool(inline(args)) if callable(inline) else bool(inline)

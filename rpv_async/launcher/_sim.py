@@ -464,6 +464,11 @@ async def simulate(conn: Connection, file: str, *, frames: int | None = None,
         # ones known when the first loss broke the quorum.
         final = _quorum_broken(quorums, procs, lambda p: p.returncode not in (0, None))
         failed_pc, reason = final if final is not None else quorum_failure[0]
+        consumer = procs.get(failed_pc) if failed_pc is not None else None
+        if consumer is not None and _is_own_failure(consumer):
+            # The consumer failed by itself (its pre, its task): its sources were lost
+            # because it went, not the other way round -- its own error is the cause.
+            reason = consumer.reason()
     if first_failure == [-1] or (first_failure and first_failure[0] == -1):
         reason = f"timed out after {timeout} s"
     return SimResult(ok, n_frames, procs, failed_pc, reason, interrupted, wall, run_dir,
@@ -508,16 +513,23 @@ def _root_cause(procs: dict[int, NodeProcess], order: list[int]) -> tuple[int | 
         if p.returncode is not None and p.returncode < 0 and not p.terminated:
             return p.pc, p.reason()
     for p in failed:
-        why = p.reason() or ""
-        if (_blames(why) in (None, p.pc) and "lost" not in why and why != "interrupted"
-                and not why.startswith("cannot connect")):
-            return p.pc, why
+        if _is_own_failure(p):
+            return p.pc, p.reason()
     for p in failed:
         blamed = _blames(p.reason() or "")
         if blamed is not None and blamed in procs and blamed != p.pc:
             culprit = procs[blamed]
             return blamed, culprit.reason() or p.reason()
     return failed[0].pc, failed[0].reason()
+
+
+def _is_own_failure(p: NodeProcess) -> bool:
+    """``p`` failed of its own error: its reason names itself or no node, and is no lost
+    link, no quorum of lost sources, no interruption and no failed connection."""
+    why = p.reason() or ""
+    return (p.returncode not in (0, None) and bool(why) and _blames(why) in (None, p.pc)
+            and "lost" not in why and "sources alive" not in why and why != "interrupted"
+            and not why.startswith("cannot connect"))
 
 
 def _fill_missing_summaries(procs: dict[int, NodeProcess], run_dir: str | None) -> None:

@@ -397,6 +397,13 @@ def run_cluster(args: argparse.Namespace, tag: str, *, realtime: bool,
                      if node.get("restarts")},
         "cpu_ms_per_frame": {pc: c.get("process_cpu_ms_per_frame") for pc, c in cpu.items()},
         "stage_cpu_ms_per_frame": {pc: c.get("stage_cpu_ms_per_frame") for pc, c in cpu.items()},
+        # The figures above are per frame the task PROCESSED; a frame the runtime dropped
+        # before the task (late, overload skip) still costs its receive path, so they grow
+        # with the drops. The runtime's own counters are per due frame (every FSS).
+        "runtime_cpu_ms_per_due_frame": {
+            pc: {"process": node["cpu"].get("per_frame_ms"),
+                 "event_loop": node["cpu"].get("loop_per_frame_ms")}
+            for pc, node in sim.get("nodes", {}).items() if node.get("cpu")},
     }
     if fault:
         pc, extra = next(iter(fault.items()))
@@ -504,6 +511,10 @@ def print_cluster(runs: dict[str, dict[str, Any]]) -> None:
             top = sum(v for k, v in stages.items() if "/" not in k)
             rest = "" if process is None else (
                 f"; process {process:.2f}, of which outside the stages {process - top:.2f}")
+            due = (c.get("runtime_cpu_ms_per_due_frame") or {}).get(pc) or {}
+            if due.get("process") is not None and due.get("event_loop") is not None:
+                rest += (f" (per due frame: process {due['process']:.2f}, event loop "
+                         f"{due['event_loop']:.2f})")
             print(f"      PC {pc} CPU ms/frame: " + ", ".join(
                 f"{k} {v:.2f}" for k, v in stages.items()) + rest)
         if c.get("cpu_cap"):

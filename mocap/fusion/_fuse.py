@@ -45,6 +45,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mocap.fusion._labels import LEFT_RIGHT_PAIRS, fix_left_right, fix_left_right_body
+from mocap.fusion._learned import consensus_points
 from mocap.geometry import CameraGroup
 from mocap.geometry.triangulation import triangulate_pair, triangulate_views
 
@@ -110,6 +111,7 @@ def fuse_points(
     relabel: tuple[int, ...] = (0, 1),
     confidence: ArrayLike | None = None,
     labels: Literal["pairs", "body"] = "pairs",
+    consensus: bool | None = None,
 ) -> FusedPoints:
     """Reconstruct each point from the cameras that see it, with fallbacks (module docstring).
 
@@ -138,6 +140,11 @@ def fuse_points(
         labels: ``"pairs"`` (:func:`mocap.fusion.fix_left_right`, hands and feet apart: a
             blob tracker's) or ``"body"`` (:func:`mocap.fusion.fix_left_right_body`, one
             swap per view: a learned detector's). Only with ``fix_labels``.
+        consensus: N-view points by :func:`mocap.fusion._learned.consensus_points` (the
+            subset of views, found and doubtful alike, that the views as a whole agree
+            with best, weighted by ``confidence``, the prediction as a prior) instead of
+            dropping the worst view. None: on with ``labels="body"`` (a learned
+            detector), off otherwise (blobs).
 
     Returns:
         :class:`FusedPoints`.
@@ -190,6 +197,7 @@ def fuse_points(
         # A view in use always counts a little: a zero row would leave a 2-view point
         # undetermined. NaN (nothing found) is no weight.
         weights = np.clip(np.nan_to_num(weights, nan=0.0), 0.05, 1.0)
+    use_consensus = (labels == "body") if consensus is None else bool(consensus)
     # Undistorted once for the labelling and every N-view round (None: not needed).
     xy: NDArray[np.float64] | None = None
     if fix_labels and p == 6:
@@ -218,7 +226,11 @@ def fuse_points(
     if mode == "nview":
         if xy is None:
             xy = group.undistort_points(obs)
-        X, views, worst = _nview(group, obs, ok, max_reprojection_px, weights, xy)
+        if use_consensus:
+            pool = ok if doubt is None else ok | doubt
+            X, views, worst = consensus_points(group, obs, pool, weights, pred, xy=xy)
+        else:
+            X, views, worst = _nview(group, obs, ok, max_reprojection_px, weights, xy)
         accepted = np.isfinite(X).all(axis=1)
         points[accepted] = X[accepted]
         used[:, accepted] = views[:, accepted]

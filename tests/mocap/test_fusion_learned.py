@@ -132,3 +132,39 @@ def test_bad_confidence_or_weights_are_named() -> None:
         triangulate_views(group, uv, weights=np.ones((4, 5)))
     with pytest.raises(ValueError, match="labels"):
         fuse_points(list(group), uv, labels="sideways")  # type: ignore[arg-type]
+
+
+def test_the_views_that_agree_win_over_the_worst_view_rule() -> None:
+    """Two of four views put the left hand 30 and 11 px off (a hidden hand guessed, the
+    other hand's landmarks). Dropping the worst view while over 8 px drops a good one (the
+    bad ones pulled the point towards themselves): 36 mm off. The consensus of the found
+    views (mocap.fusion._learned) keeps the two that agree: exact."""
+    group = ring()
+    X = person(30.0)
+    uv = group.project(X)
+    uv[1, 2] += (-23.6, -18.8)
+    uv[2, 2] += (8.5, 7.4)
+    old = fuse_points(list(group), uv, labels="body", consensus=False, max_reprojection_px=8.0)
+    assert np.linalg.norm(old.points[2] - X[2]) > 0.02
+    new = fuse_points(list(group), uv, labels="body", max_reprojection_px=8.0)
+    assert new.used[:, 2].tolist() == [True, False, False, True]
+    assert np.linalg.norm(new.points[2] - X[2]) < 1e-3
+
+
+def test_the_consensus_prefers_the_views_near_the_prediction() -> None:
+    """Two views agree on the true hand, two others on a point 0.3 m away (the other hand's
+    landmarks, say): equal support; the filter's prediction decides."""
+    from mocap.fusion._learned import consensus_points
+
+    group = ring()
+    X = person(0.0)
+    uv = group.project(X)
+    wrong = X[2] + (0.0, 0.0, 0.3)
+    uv[[1, 2], 2] = group.project(wrong[None])[[1, 2], 0]
+    found = np.ones((4, 6), dtype=bool)
+    for target in (X[2], wrong):
+        pred = np.full((6, 3), np.nan)
+        pred[2] = target + 0.02
+        points, used, _ = consensus_points(group, uv, found, predicted=pred)
+        assert np.linalg.norm(points[2] - target) < 1e-3, target
+        assert used[:, 2].sum() == 2

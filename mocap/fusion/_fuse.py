@@ -48,6 +48,7 @@ from mocap.fusion._labels import LEFT_RIGHT_PAIRS, fix_left_right, fix_left_righ
 from mocap.fusion._learned import consensus_points
 from mocap.geometry import CameraGroup
 from mocap.geometry.triangulation import triangulate_pair, triangulate_views
+from mocap.layout import N_POINTS
 
 __all__ = ["FusedPoints", "Method", "fuse_points"]
 
@@ -200,7 +201,7 @@ def fuse_points(
     use_consensus = (labels == "body") if consensus is None else bool(consensus)
     # Undistorted once for the labelling and every N-view round (None: not needed).
     xy: NDArray[np.float64] | None = None
-    if fix_labels and p == 6:
+    if fix_labels and p == N_POINTS:
         if labels == "body" and 1 in relabel:
             # Every point found takes part in the labelling, the doubtful ones too (with
             # their low confidence as weight): a view with one hand under the visibility

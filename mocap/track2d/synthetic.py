@@ -20,6 +20,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from mocap.layout import N_POINTS, POINT_INDEX, POINT_NAMES
+
 from ._frames import bgr_to_yuyv
 
 __all__ = ["SceneFrame", "SyntheticScene"]
@@ -173,7 +175,7 @@ class SyntheticScene:
             owner[a2 >= 0.5] = idx
         points = np.array([p[n][:2] for n in _NAMES], np.float64)
         axes = np.array([p[n][2:4] for n in _NAMES], np.float64)
-        visible = np.zeros(6, bool)
+        visible = np.zeros(N_POINTS, bool)
         for i, n in enumerate(_NAMES):
             ex, ey, ax, ay, _ = p[n]
             full = math.pi * ax * ay
@@ -185,8 +187,8 @@ class SyntheticScene:
                           silhouette >= 0.5, axes)
 
 
-_NAMES = ("torso", "head", "left_hand", "right_hand", "left_foot", "right_foot")
+_NAMES = POINT_NAMES
 
 
 def _idx(name: str) -> int:
-    return _NAMES.index(name)
+    return POINT_INDEX[name]

@@ -479,8 +479,14 @@ def run_offline(
             run.add(result, images, pipeline.last_observations,
                     None if pipeline.last_views is None else pipeline.last_views.visible)
     wall = _time.perf_counter() - wall0
+    extra = dict(extra or {})
+    # The keypoint detector's own figures per camera (frames without a pose, pose score).
+    figures = {names[c]: t.statistics() for c, t in enumerate(pipeline.trackers)
+               if callable(getattr(t, "statistics", None))}
+    if figures:
+        extra.setdefault("detector_figures", figures)
     stats = RunStats(frames_expected=n_frames, wall_s=wall, drops=drops, latencies_s=latencies,
-                     extra=dict(extra or {}))
+                     extra=extra)
     gt = truth if ground_truth is not None else None
     if run is not None:
         summary = run.finish(stats, gt)

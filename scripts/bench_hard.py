@@ -65,7 +65,8 @@ def run_motion(motion: str, frames: int, seed: int, work: Path,
     truth = {f: source.ground_truth(f) for f in range(frames)}
     err = point_errors(run.results, truth)[SKIP:]
     return {"errors": err, "wall_s": round(wall, 1), "models": source.models,
-            "warnings": run.summary.get("model_warnings", [])}
+            "warnings": run.summary.get("model_warnings", []),
+            "detector_figures": run.summary.get("detector_figures")}
 
 
 def _figures(err: np.ndarray) -> dict[str, Any]:
@@ -107,6 +108,8 @@ def main() -> int:
             errors.append(res["errors"])
             per_motion[motion] = {**_figures(res["errors"]), "wall_s": res["wall_s"],
                                   "models": res["models"], "model_warnings": res["warnings"]}
+            if res["detector_figures"]:
+                per_motion[motion]["detector_figures"] = res["detector_figures"]
             bar.update(motion=motion)
     overall = _figures(np.concatenate(errors))
     a = overall["all"]

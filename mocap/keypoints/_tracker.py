@@ -129,18 +129,29 @@ class KeypointTracker:
             shared machine).
         detect_every: run the detector at least every this many frames even while
             tracking (None: only to acquire).
+        landmark_every: while a track holds, run the landmark model on one frame in this
+            many and give the last observation again on the others (``held`` counts
+            them): CPU / ``landmark_every`` for a few millimetres (docs/tracking.md;
+            hard studio, 2: hands median +2-4 mm, feet +0-1 mm). 1: every frame.
     """
 
     def __init__(self, *, fps: float | None = None, threads: int = 1,
-                 detect_every: int | None = None) -> None:
+                 detect_every: int | None = None, landmark_every: int = 1) -> None:
+        if int(landmark_every) < 1:
+            raise ValueError(f"landmark_every: expected an integer >= 1, got {landmark_every!r}")
         self._detector = TFLiteModel(model_path("detector"), threads)
         self._landmarks = TFLiteModel(model_path("landmarks"), threads)
         self._anchors = detector_anchors()
         self.detect_every = detect_every
+        self.landmark_every = int(landmark_every)
         self.fps = fps
         self.reset()
         self.detections = 0
         self.frames = 0
+        self.landmark_runs = 0
+        self.held = 0
+        self.frames_without_pose = 0
+        self._score_sum = 0.0
 
     def reset(self) -> None:
         """Forget the track (the next frame starts from a prediction or the detector)."""
@@ -149,6 +160,8 @@ class KeypointTracker:
         self.last_landmarks: Landmarks | None = None
         self._smooth: NDArray[np.float64] | None = None
         self._speed = np.zeros(N_POINTS)
+        self._last: Any = None  # the last observation with a pose (landmark_every)
+        self._since_landmarks = 0
 
     def update(
         self,
@@ -167,9 +180,13 @@ class KeypointTracker:
             raise ValueError(
                 f"image: expected a YUYV (H, W, 2) or BGR (H, W, 3) uint8 frame, got "
                 f"{frame.shape} {frame.dtype}")
+        self.frames += 1
+        if self._last is not None and self._since_landmarks < self.landmark_every:
+            self._since_landmarks += 1
+            self.held += 1
+            return self._last
         rgb = to_bgr(frame)[:, :, ::-1]
         h, w = rgb.shape[:2]
-        self.frames += 1
         lm = None
         if self._roi is not None and (self.detect_every is None
                                       or self._since_detect < self.detect_every):
@@ -188,8 +205,11 @@ class KeypointTracker:
             self._roi = None
             self.last_landmarks = None
             self._smooth = None
+            self._last = None
+            self.frames_without_pose += 1
             return Observation2D.empty()
         self.last_landmarks = lm
+        self._score_sum += lm.score
         self._roi = roi_from_points(lm.uv[_BODY_CENTRE], lm.uv[_BODY_SCALE])
         points, conf, area = six_points(lm)
         points = self._smoothed(points, self._roi.size)
@@ -206,7 +226,27 @@ class KeypointTracker:
         hi = np.nanmax(lm.uv[:33], axis=0)
         x0, y0 = max(0, int(lo[0])), max(0, int(lo[1]))
         bbox = (x0, y0, max(0, min(w, int(hi[0]) + 1) - x0), max(0, min(h, int(hi[1]) + 1) - y0))
-        return Observation2D(points, cov, area, conf, visible, np.zeros(N_POINTS, bool), bbox=bbox)
+        obs = Observation2D(points, cov, area, conf, visible, np.zeros(N_POINTS, bool),
+                            bbox=bbox)
+        if self.landmark_every > 1:
+            self._last, self._since_landmarks = obs, 1
+        return obs
+
+    def statistics(self) -> dict[str, Any]:
+        """The detector's figures so far, for a camera's summary and the report: frames,
+        frames without a pose, landmark-model runs, frames held (``landmark_every``),
+        detector runs (acquisitions, tiles included), mean pose score of the poses found
+        (the model's own quality figure, 0-1)."""
+        with_pose = self.frames - self.frames_without_pose - self.held
+        return {
+            "model": "BlazePose full (pose_landmark_full.tflite + pose_detection.tflite)",
+            "frames": self.frames,
+            "frames_without_pose": self.frames_without_pose,
+            "landmark_runs": self.landmark_runs,
+            "frames_held": self.held,
+            "detector_runs": self.detections,
+            "mean_pose_score": round(self._score_sum / with_pose, 3) if with_pose else None,
+        }
 
     def _smoothed(self, points: NDArray[np.float64], body: float) -> NDArray[np.float64]:
         """A one-euro filter per point (Casiez et al. 2012), as the models' authors smooth
@@ -217,7 +257,7 @@ class KeypointTracker:
             self._smooth = points.copy()
             self._speed[:] = 0.0
             return points
-        dt = 1.0 / self.fps
+        dt = self.landmark_every / self.fps  # the time between two landmark runs
         speed = np.linalg.norm(points - self._smooth, axis=1) / (body * dt)
         self._speed += _alpha(_SPEED_CUTOFF_HZ, dt) * (speed - self._speed)
         cutoff = _MIN_CUTOFF_HZ + _BETA * self._speed
@@ -250,6 +290,7 @@ class KeypointTracker:
     def _landmark(self, rgb: NDArray[np.uint8], roi: Roi) -> Landmarks | None:
         if not (roi.size > 8.0 and np.isfinite([roi.cx, roi.cy, roi.rotation]).all()):
             return None
+        self.landmark_runs += 1
         lm = decode_landmarks(self._landmarks.run(crop(rgb, roi)), roi)
         if lm.score < MIN_POSE_SCORE or not np.isfinite(lm.uv).all():
             return None

@@ -297,4 +297,7 @@ def capture_post(state: CameraState) -> dict[str, Any]:
     }
     if state.models:  # what a live blob camera's warm-up gave, with its quality figures
         summary["models"] = state.models
+    figures = getattr(state.tracker, "statistics", None)
+    if callable(figures):  # the keypoint detector's own figures (pose score, lost frames)
+        summary["detector"] = figures()
     return summary

@@ -119,3 +119,23 @@ def test_the_integrators_prediction_seeds_the_roi_without_the_detector() -> None
         assert tracker.detections == 0
         err = swap_tolerant(obs.positions, truth.uv[cam])
         assert (err < 8.0).all(), err  # measured 0.7-5.1 px
+
+
+@needs_model
+def test_landmark_every_holds_the_observation_and_counts_it() -> None:
+    """``landmark_every=2``: the landmark model runs on one frame in two while the track
+    holds; the other frames give the last observation again, counted as held."""
+    from mocap.keypoints import KeypointTracker
+    from mocap.offline import make_studio
+
+    studio = make_studio(cameras=4, motion="walk", seed=0, frames=10)
+    tracker = KeypointTracker(fps=studio.fps, landmark_every=2)
+    out = [tracker.update(studio.render(0, f).bgr) for f in range(7)]
+    stats = tracker.statistics()
+    assert stats["frames"] == 7 and stats["frames_held"] == 3, stats
+    assert stats["landmark_runs"] == 4 and stats["frames_without_pose"] == 0, stats
+    assert out[1] is out[0] and out[3] is out[2]
+    assert not np.allclose(out[2].positions, out[0].positions)
+    assert 0.5 < stats["mean_pose_score"] <= 1.0
+    with pytest.raises(ValueError, match="landmark_every"):
+        KeypointTracker(landmark_every=0)

@@ -10,6 +10,11 @@ interpreter thread, OpenCV on one thread. Prints a table and saves JSON (``--jso
 default ``runs/bench/keypoints.json``) with the CPU model and the load.
 
     .venv/bin/python scripts/bench_keypoints.py [--frames 40] [--sizes 320x240 240x426]
+        [--landmark-every 1 2]
+
+``--landmark-every 2``: the landmark model on one frame in two while the track holds
+(``KeypointTracker(landmark_every=2)``), the other frames held; the step's median is then
+a held frame's, so read the mean (``track_cpu.mean_ms``).
 """
 
 from __future__ import annotations
@@ -32,11 +37,12 @@ from mocap.offline import make_studio
 
 def _stats(values: list[float]) -> dict[str, float]:
     ms = sorted(v * 1e3 for v in values)
-    return {"median_ms": round(statistics.median(ms), 2),
+    return {"median_ms": round(statistics.median(ms), 2), "mean_ms": round(statistics.fmean(ms), 2),
             "p90_ms": round(ms[int(0.9 * (len(ms) - 1))], 2), "n": len(ms)}
 
 
-def bench_size(size: tuple[int, int], frames: int, bar: Progress) -> dict[str, Any]:
+def bench_size(size: tuple[int, int], frames: int, bar: Progress,
+               landmark_every: int = 1) -> dict[str, Any]:
     hard = size[1] > size[0]
     studio = make_studio(cameras=4, motion="walk", seed=0, frames=frames, size=size,
                          **({"barefoot": True, "sleeves": "short", "bare_torso": True,
@@ -48,7 +54,7 @@ def bench_size(size: tuple[int, int], frames: int, bar: Progress) -> dict[str, A
     lost = 0
     for cam in range(4):
         images = [studio.source(cam).read(f) for f in range(frames)]
-        tracker = KeypointTracker(fps=studio.fps)
+        tracker = KeypointTracker(fps=studio.fps, landmark_every=landmark_every)
         tracker.update(images[0])  # acquire (detector) outside the timed steps
         for f in range(1, frames):
             c0, w0 = time.thread_time(), time.perf_counter()
@@ -72,6 +78,7 @@ def bench_size(size: tuple[int, int], frames: int, bar: Progress) -> dict[str, A
     names = POINT_NAMES
     return {
         "size": f"{size[0]}x{size[1]}",
+        "landmark_every": landmark_every,
         "studio": "hard (bare arms, torso, feet; bystander)" if hard else "default",
         "track_cpu": _stats(cpu),
         "track_wall": _stats(wall),
@@ -88,6 +95,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--sizes", nargs="+", default=["320x240", "240x426"])
+    ap.add_argument("--landmark-every", type=int, nargs="+", default=[1],
+                    help="KeypointTracker(landmark_every=...) values to time (default 1)")
     ap.add_argument("--json", default="runs/bench/keypoints.json")
     args = ap.parse_args()
     why = keypoints_available()
@@ -95,18 +104,20 @@ def main() -> int:
         raise SystemExit(why)
     cv2.setNumThreads(1)
     load = os.getloadavg()
-    with Progress(4 * len(args.sizes), "bench_keypoints", unit="cameras", every_s=0.0) as bar:
-        results = [bench_size(tuple(int(v) for v in s.split("x")), args.frames, bar)  # type: ignore[arg-type]
-                   for s in args.sizes]
+    runs = [(s, k) for s in args.sizes for k in args.landmark_every]
+    with Progress(4 * len(runs), "bench_keypoints", unit="cameras", every_s=0.0) as bar:
+        results = [bench_size(tuple(int(v) for v in s.split("x")), args.frames, bar,  # type: ignore[arg-type]
+                              landmark_every=k) for s, k in runs]
     doc = {"cpu": cpu_model(), "cores": os.cpu_count(), "load_before": load,
            "load_after": os.getloadavg(), "frames_per_camera": args.frames, "results": results}
     print(f"CPU {doc['cpu']} ({doc['cores']} cores), load {load[0]:.2f} -> "
           f"{doc['load_after'][0]:.2f}")
-    print(f"{'size':>9} {'track cpu ms':>14} {'wall ms':>9} {'detect cpu ms':>14}  "
+    print(f"{'size':>9} {'every':>5} {'track cpu ms':>14} {'wall ms':>9} {'detect cpu ms':>14}  "
           "error px median (torso head lh rh lf rf)")
     for r in results:
         e = " ".join(f"{v:.1f}" for v in r["error_px_median"].values())
-        print(f"{r['size']:>9} {r['track_cpu']['median_ms']:>8.1f} p90 {r['track_cpu']['p90_ms']:<5.1f}"
+        print(f"{r['size']:>9} {r['landmark_every']:>5} {r['track_cpu']['median_ms']:>8.1f} p90 {r['track_cpu']['p90_ms']:<5.1f}"
+              f" mean {r['track_cpu']['mean_ms']:<5.1f}"
               f"{r['track_wall']['median_ms']:>7.1f} {r['detect_cpu']['median_ms']:>14.1f}  {e}")
     save_json(args.json, doc)
     return 0

@@ -132,7 +132,8 @@ class KeypointTracker:
         landmark_every: while a track holds, run the landmark model on one frame in this
             many and give the last observation again on the others (``held`` counts
             them): CPU / ``landmark_every`` for a few millimetres (docs/tracking.md;
-            hard studio, 2: hands median +2-4 mm, feet +0-1 mm). 1: every frame.
+            hard studio, 5 motions x 2 seeds, 2: hands median 52.8 / 65.8 -> 57.6 /
+            64.3 mm, feet within 0.4 mm). 1: every frame.
     """
 
     def __init__(self, *, fps: float | None = None, threads: int = 1,

@@ -85,10 +85,10 @@ def test_tracker_takes_yuyv_and_rejects_bad_frames() -> None:
 @needs_model
 def test_offline_run_with_keypoints_against_ground_truth(tmp_path) -> None:
     """``mocap run --detector keypoints`` on a short 4-camera studio session: the report's
-    3-D error against the truth. Measured (walk, 30 frames, 320x240; docs/tracking.md):
-    median torso ~10, head ~9, hands ~35-60, feet ~30-40 mm; the bounds leave margin for
-    a different machine's float rounding, not for a broken stage (blobs off by a label or
-    a lost subject are 0.3-0.6 m)."""
+    3-D error against the truth. Measured (walk, 30 frames, 320x240, 2026-12-24, with the
+    consensus fusion): median torso 7.1, head 7.5, hands 32 / 37, feet 34 / 34 mm; the
+    bounds leave ~2x for a different machine's float rounding, not for a broken stage
+    (blobs off by a label or a lost subject are 0.3-0.6 m)."""
     from mocap.cli import main
 
     out = tmp_path / "run"
@@ -99,9 +99,9 @@ def test_offline_run_with_keypoints_against_ground_truth(tmp_path) -> None:
     assert report["detector"] == "keypoints"
     err = report["error_3d"]["reconstructed"]
     print(err)
-    assert err["torso"]["median_mm"] < 25 and err["head"]["median_mm"] < 25
+    assert err["torso"]["median_mm"] < 15 and err["head"]["median_mm"] < 15
     for name in ("left_hand", "right_hand", "left_foot", "right_foot"):
-        assert err[name]["median_mm"] < 90, (name, err[name])
+        assert err[name]["median_mm"] < 60, (name, err[name])
 
 
 @needs_model

@@ -13,9 +13,10 @@ The two-stage pipeline of the models' authors (Bazarevsky et al. 2020, "BlazePos
    BlazePose topology and two auxiliary ones, 33 = body centre and 34 = body-scale point,
    from which the next frame's ROI is made: ROI tracking, no detector while the pose holds)
    with x, y (crop pixels), z, visibility and presence logits, and a pose-presence score.
-   The model's 64x64 heatmaps are not used: refining the positions by their 7x7 windows
-   (as the authors' graph does) measured worse on the studio (torso / head median 1.4 /
-   1.7 -> 2.2 / 2.1 px) and cost ~60 ms a frame in numpy.
+   The model's 64x64 heatmaps refine the landmarks the caller names
+   (:func:`refine_from_heatmap`, a 5x5 window, as the authors' graph does with 7x7): on the
+   hard studio the ankles and toes gain, the torso's and head's landmarks lose
+   (torso / head median 1.4 / 1.7 -> 2.2 / 2.1 px with every landmark refined).
 """
 
 from __future__ import annotations
@@ -172,17 +173,50 @@ class Landmarks:
     score: float
 
 
-def decode_landmarks(outputs: list[NDArray[np.float32]], roi: Roi) -> Landmarks:
-    """The landmark model's outputs (Identity = landmarks, Identity_1 = pose flag) as
-    :class:`Landmarks` in image pixels."""
+def decode_landmarks(outputs: list[NDArray[np.float32]], roi: Roi,
+                     refine: tuple[int, ...] = ()) -> Landmarks:
+    """The landmark model's outputs (Identity = landmarks, Identity_1 = pose flag,
+    Identity_3 = heatmaps) as :class:`Landmarks` in image pixels; the landmarks in
+    ``refine`` moved to their heatmap's local centroid (:func:`refine_from_heatmap`)."""
     raw = outputs[0].reshape(N_LANDMARKS, 5).astype(np.float64)
     flag = float(np.ravel(outputs[1])[0])
     xy = raw[:, 0:2]
+    if refine and len(outputs) > 3:
+        xy = refine_from_heatmap(xy, outputs[3].reshape(outputs[3].shape[-3:]), refine)
     m = roi.crop_to_image(LANDMARK_SIZE)
     uv = xy @ m[:, :2].T + m[:, 2]
     visibility = _sigmoid(raw[:, 3])
     presence = _sigmoid(raw[:, 4])
     return Landmarks(uv, visibility, presence, flag)
+
+
+#: The heatmap window (cells of the 64x64 map, 4 crop pixels each) of the refinement.
+HEATMAP_KERNEL = 5
+
+
+def refine_from_heatmap(xy: F64, heatmap: NDArray[np.float32], which: tuple[int, ...],
+                        kernel: int = HEATMAP_KERNEL) -> F64:
+    """``xy`` (39, 2) crop pixels with the landmarks ``which`` moved to the centroid of
+    their heatmap (sigmoid of the logits) over a ``kernel`` x ``kernel`` window round
+    them, as the authors' graph refines them; the others as they are."""
+    out = xy.copy()
+    side = heatmap.shape[0]
+    cell = LANDMARK_SIZE / side
+    half = kernel // 2
+    for j in which:
+        cx, cy = int(xy[j, 0] / cell), int(xy[j, 1] / cell)
+        x0, x1 = max(0, cx - half), min(side, cx + half + 1)
+        y0, y1 = max(0, cy - half), min(side, cy + half + 1)
+        if x0 >= x1 or y0 >= y1:
+            continue  # the landmark is off the crop: nothing to refine with
+        w = _sigmoid(heatmap[y0:y1, x0:x1, j].astype(np.float64))
+        total = float(w.sum())
+        if total <= 0.0:
+            continue
+        ys, xs = np.mgrid[y0:y1, x0:x1]
+        out[j, 0] = float((w * (xs + 0.5)).sum()) / total * cell
+        out[j, 1] = float((w * (ys + 0.5)).sum()) / total * cell
+    return out
 
 
 def _sigmoid(x: F64) -> F64:

@@ -64,6 +64,12 @@ TORSO_UP = 0.59
 # is the wrist-to-fingertip midpoint (measured on the studio, docs/tracking.md).
 HAND_REACH = 1.0
 MIN_POSE_SCORE = 0.5
+# Landmarks moved to their heatmap's local centroid (the authors' refinement): the ankles
+# and toes, which the foot points are made of. Hard studio, 5 motions x 2 seeds: feet
+# median 33 / 37 -> 28 / 35 mm; default studio (walk, 4 cameras): 34 / 34 -> 28 / 30 mm.
+# Not the knuckles (hard studio right hand 64 -> 55 mm, but the default studio's left hand
+# 32 -> 71 mm) nor the torso's and head's landmarks (worse): docs/tracking.md.
+REFINED = (_L_ANKLE, _R_ANKLE, _L_TOE, _R_TOE)
 MIN_VISIBILITY = 0.5
 # Detector candidates kept for the landmark model to confirm (its pose score >= 0.5).
 MIN_DETECTION = 0.3
@@ -292,7 +298,7 @@ class KeypointTracker:
         if not (roi.size > 8.0 and np.isfinite([roi.cx, roi.cy, roi.rotation]).all()):
             return None
         self.landmark_runs += 1
-        lm = decode_landmarks(self._landmarks.run(crop(rgb, roi)), roi)
+        lm = decode_landmarks(self._landmarks.run(crop(rgb, roi)), roi, refine=REFINED)
         if lm.score < MIN_POSE_SCORE or not np.isfinite(lm.uv).all():
             return None
         return lm

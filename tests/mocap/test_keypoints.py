@@ -86,9 +86,9 @@ def test_tracker_takes_yuyv_and_rejects_bad_frames() -> None:
 def test_offline_run_with_keypoints_against_ground_truth(tmp_path) -> None:
     """``mocap run --detector keypoints`` on a short 4-camera studio session: the report's
     3-D error against the truth. Measured (walk, 30 frames, 320x240, 2026-12-24, with the
-    consensus fusion): median torso 7.1, head 7.5, hands 32 / 37, feet 34 / 34 mm; the
-    bounds leave ~2x for a different machine's float rounding, not for a broken stage
-    (blobs off by a label or a lost subject are 0.3-0.6 m)."""
+    consensus fusion, feet refined): median torso 7.7, head 8.3, hands 32 / 33, feet 28 /
+    30 mm; the bounds leave ~2x for a different machine's float rounding, not for a
+    broken stage (blobs off by a label or a lost subject are 0.3-0.6 m)."""
     from mocap.cli import main
 
     out = tmp_path / "run"
@@ -139,3 +139,17 @@ def test_landmark_every_holds_the_observation_and_counts_it() -> None:
     assert 0.5 < stats["mean_pose_score"] <= 1.0
     with pytest.raises(ValueError, match="landmark_every"):
         KeypointTracker(landmark_every=0)
+
+
+def test_heatmap_refinement_moves_only_the_named_landmarks() -> None:
+    """A landmark is moved to its heatmap's centroid over the 5x5 window round it (crop
+    pixels, 4 a heatmap cell); the others, and a landmark off the crop, stay."""
+    from mocap.keypoints._blazepose import LANDMARK_SIZE, refine_from_heatmap
+
+    xy = np.full((39, 2), 100.0)
+    xy[5] = (-50.0, 10.0)  # off the crop
+    heat = np.full((64, 64, 39), -30.0, np.float32)
+    heat[26, 27, 3] = 30.0  # landmark 3's peak: cell (x 27, y 26), centre (110, 106) px
+    out = refine_from_heatmap(xy, heat, (3, 5))
+    np.testing.assert_allclose(out[3], (27.5 * LANDMARK_SIZE / 64, 26.5 * LANDMARK_SIZE / 64))
+    np.testing.assert_array_equal(np.delete(out, 3, axis=0), np.delete(xy, 3, axis=0))

@@ -21,8 +21,8 @@ SKIP = 5  # acquisition, as scripts/bench_hard.py
 
 
 def test_hard_walk_session_against_ground_truth(tmp_path) -> None:
-    """Walk, seed 0, 24 frames. Measured (2026-12-24, frames 5-23): median torso 6, head
-    13, hands 33 / 48, feet 36 / 24 mm; every point reconstructed in every frame. Torso and
+    """Walk, seed 0, 24 frames. Measured (2026-12-24, frames 5-23): median torso 7, head
+    14, hands 33 / 35, feet 35 / 14 mm; every point reconstructed in every frame. Torso and
     head are held to the issue's 25 mm; hands and feet, which miss it (the detector's
     2-D error is 2.5-3.5 px there, 16 mm a pixel at this size: docs/tracking.md), to 75 mm,
     so a lost subject or a left/right swap (0.3-1.5 m) fails."""

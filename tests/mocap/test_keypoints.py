@@ -85,10 +85,10 @@ def test_tracker_takes_yuyv_and_rejects_bad_frames() -> None:
 @needs_model
 def test_offline_run_with_keypoints_against_ground_truth(tmp_path) -> None:
     """``mocap run --detector keypoints`` on a short 4-camera studio session: the report's
-    3-D error against the truth. Measured (walk, 30 frames, 320x240; docs/tracking.md):
-    median torso ~10, head ~9, hands ~35-60, feet ~30-40 mm; the bounds leave margin for
-    a different machine's float rounding, not for a broken stage (blobs off by a label or
-    a lost subject are 0.3-0.6 m)."""
+    3-D error against the truth. Measured (walk, 30 frames, 320x240, 2026-12-24, with the
+    consensus fusion, feet refined): median torso 7.7, head 8.3, hands 32 / 33, feet 28 /
+    30 mm; the bounds leave ~2x for a different machine's float rounding, not for a
+    broken stage (blobs off by a label or a lost subject are 0.3-0.6 m)."""
     from mocap.cli import main
 
     out = tmp_path / "run"
@@ -99,9 +99,9 @@ def test_offline_run_with_keypoints_against_ground_truth(tmp_path) -> None:
     assert report["detector"] == "keypoints"
     err = report["error_3d"]["reconstructed"]
     print(err)
-    assert err["torso"]["median_mm"] < 25 and err["head"]["median_mm"] < 25
+    assert err["torso"]["median_mm"] < 15 and err["head"]["median_mm"] < 15
     for name in ("left_hand", "right_hand", "left_foot", "right_foot"):
-        assert err[name]["median_mm"] < 90, (name, err[name])
+        assert err[name]["median_mm"] < 60, (name, err[name])
 
 
 @needs_model
@@ -119,3 +119,37 @@ def test_the_integrators_prediction_seeds_the_roi_without_the_detector() -> None
         assert tracker.detections == 0
         err = swap_tolerant(obs.positions, truth.uv[cam])
         assert (err < 8.0).all(), err  # measured 0.7-5.1 px
+
+
+@needs_model
+def test_landmark_every_holds_the_observation_and_counts_it() -> None:
+    """``landmark_every=2``: the landmark model runs on one frame in two while the track
+    holds; the other frames give the last observation again, counted as held."""
+    from mocap.keypoints import KeypointTracker
+    from mocap.offline import make_studio
+
+    studio = make_studio(cameras=4, motion="walk", seed=0, frames=10)
+    tracker = KeypointTracker(fps=studio.fps, landmark_every=2)
+    out = [tracker.update(studio.render(0, f).bgr) for f in range(7)]
+    stats = tracker.statistics()
+    assert stats["frames"] == 7 and stats["frames_held"] == 3, stats
+    assert stats["landmark_runs"] == 4 and stats["frames_without_pose"] == 0, stats
+    assert out[1] is out[0] and out[3] is out[2]
+    assert not np.allclose(out[2].positions, out[0].positions)
+    assert 0.5 < stats["mean_pose_score"] <= 1.0
+    with pytest.raises(ValueError, match="landmark_every"):
+        KeypointTracker(landmark_every=0)
+
+
+def test_heatmap_refinement_moves_only_the_named_landmarks() -> None:
+    """A landmark is moved to its heatmap's centroid over the 5x5 window round it (crop
+    pixels, 4 a heatmap cell); the others, and a landmark off the crop, stay."""
+    from mocap.keypoints._blazepose import LANDMARK_SIZE, refine_from_heatmap
+
+    xy = np.full((39, 2), 100.0)
+    xy[5] = (-50.0, 10.0)  # off the crop
+    heat = np.full((64, 64, 39), -30.0, np.float32)
+    heat[26, 27, 3] = 30.0  # landmark 3's peak: cell (x 27, y 26), centre (110, 106) px
+    out = refine_from_heatmap(xy, heat, (3, 5))
+    np.testing.assert_allclose(out[3], (27.5 * LANDMARK_SIZE / 64, 26.5 * LANDMARK_SIZE / 64))
+    np.testing.assert_array_equal(np.delete(out, 3, axis=0), np.delete(xy, 3, axis=0))

@@ -18,7 +18,13 @@ from collections import deque
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from rpv_async.node._task import AsyncInputs, AsyncValue, decode_value, encode_value
+from rpv_async.node._task import (
+    AsyncInputs,
+    AsyncValue,
+    check_async_value,
+    decode_value,
+    encode_value,
+)
 from rpv_async.wire import ControlKind as K
 
 if TYPE_CHECKING:
@@ -50,6 +56,7 @@ class ControlRoom:
         self.async_values: dict[str, deque[AsyncValue]] = {
             n: deque(maxlen=a.num) for n, a in node.spec.async_inputs.items()}
         self.async_delays: list[float] = []
+        self.async_refused: dict[str, int] = {}  # "pc.output" -> values refused
         self.loop: asyncio.AbstractEventLoop | None = None
         self.handlers: dict[str, Handler] = {
             K.READY: self._ready, K.CLOCK: self._clock, K.EPOCH: self._epoch,
@@ -82,7 +89,20 @@ class ControlRoom:
             handler(pc, data)
 
     def on_async(self, pc: int, name: str, value: Any, ts: float) -> None:
-        item = AsyncValue(decode_value(value), ts, pc)
+        # A value the source's declaration does not allow is refused and counted, not
+        # handed to the task (a broken or hostile peer; the sender checks its own too).
+        try:
+            out = self.node.conn.node(pc).outputs.get(name)
+            if out is None or not out.is_async:
+                raise ValueError(f"PC {pc} declares no async output {name!r}")
+            decoded = decode_value(value)
+            check_async_value(decoded, out, f"async {name!r} from PC {pc}")
+        except (ValueError, KeyError) as exc:
+            self.async_refused[f"{pc}.{name}"] = self.async_refused.get(f"{pc}.{name}", 0) + 1
+            log.warning("node.async_refused pc=%d peer=%d output=%s reason=%s",
+                        self.pc, pc, name, exc)
+            return
+        item = AsyncValue(decoded, ts, pc)
         self.async_delays.append(time.monotonic() - ts)
         for iname, aspec in self.node.spec.async_inputs.items():
             if any(s.pc == pc and s.output == name for s in aspec.sources):
@@ -163,6 +183,7 @@ class ControlRoom:
         out = node.spec.outputs.get(name)
         if out is None or not out.is_async:
             raise KeyError(f"node {self.pc} has no async output {name!r}")
+        check_async_value(value, out, f"node {self.pc} async output {name!r}")
         assert self.loop is not None
         self.loop.call_soon_threadsafe(self._send_async_now, name, encode_value(value),
                                        time.monotonic())

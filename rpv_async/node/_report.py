@@ -61,6 +61,8 @@ class NodeReport:
         if node.fsm.late:
             s["fss_received"] = len(node.fsm.late)
             s["fss_arrival_late_ms"] = percentiles(node.fsm.late)
+        if node.control.async_refused:
+            s["async_refused"] = dict(node.control.async_refused)
         if node.control.async_delays:
             s["async_received"] = len(node.control.async_delays)
             s["async_delay_ms"] = percentiles(node.control.async_delays)

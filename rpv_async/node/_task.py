@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import math
 import threading
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
@@ -39,6 +40,8 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ValidationError
 
+from rpv_async.config import OutputSpec
+
 __all__ = [
     "AsyncInputs",
     "AsyncValue",
@@ -47,6 +50,7 @@ __all__ = [
     "Outputs",
     "TaskDef",
     "check_args",
+    "check_async_value",
     "registered_tasks",
     "resolve_task",
     "task",
@@ -368,8 +372,38 @@ def encode_value(value: Any) -> Any:
 
 
 def decode_value(value: Any) -> Any:
-    """The inverse of :func:`encode_value` (a read-only array for ``__nd__``)."""
-    if isinstance(value, dict) and "__nd__" in value:
-        shape, dtype, data = value["__nd__"]
-        return np.frombuffer(data, dtype=np.dtype(dtype)).reshape(shape)
-    return value
+    """The inverse of :func:`encode_value` (a read-only array for ``__nd__``).
+
+    A peer's ``__nd__`` that is not ``[shape, numeric dtype, bytes of that size]`` raises
+    ``ValueError`` saying what is wrong (a hostile or broken peer must not get an object
+    array, a huge shape or a crash out of numpy)."""
+    if not (isinstance(value, dict) and "__nd__" in value):
+        return value
+    nd = value["__nd__"]
+    if not (isinstance(nd, list | tuple) and len(nd) == 3):
+        raise ValueError("array value: expected [shape, dtype, bytes]")
+    shape, dtype, data = nd
+    if not (isinstance(shape, list | tuple) and len(shape) <= 32
+            and all(type(d) is int and d >= 0 for d in shape)):
+        raise ValueError("array value: the shape is not a list of sizes >= 0")
+    if not (isinstance(dtype, str) and len(dtype) <= 8):
+        raise ValueError("array value: the dtype is not a short dtype string")
+    try:
+        dt = np.dtype(dtype)
+    except Exception as exc:  # numpy's dtype parser raises several kinds
+        raise ValueError(f"array value: {dtype!r} is not a dtype") from exc
+    if dt.kind not in "biuf" or dt.itemsize > 16:
+        raise ValueError(f"array value: dtype {dtype!r} is not a plain numeric type")
+    if not isinstance(data, bytes) or len(data) != math.prod(shape) * dt.itemsize:
+        raise ValueError(f"array value: {len(data) if isinstance(data, bytes) else 'no'} "
+                         f"bytes for a {'x'.join(map(str, shape))} {dt} array")
+    return np.frombuffer(data, dtype=dt).reshape(shape)
+
+
+def check_async_value(value: Any, spec: OutputSpec, where: str) -> None:
+    """Raise ``ValueError`` when ``value`` is an array other than ``spec`` declares
+    (``where`` names the output in the message). Other values (msgpack-able objects) pass."""
+    if isinstance(value, np.ndarray) and (
+            value.shape != tuple(spec.shape) or value.dtype != np.dtype(spec.dtype)):
+        got = "x".join(str(d) for d in value.shape) + f" {value.dtype}"
+        raise ValueError(f"{where}: expected {spec.describe()}, got {got}")

@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ._cv import column_medians, compare, u8
+from ._cv import column_medians, compare, components, u8
 from ._frames import to_bgr
 
 __all__ = ["BackgroundModel", "Silhouette"]
@@ -155,7 +155,7 @@ class BackgroundModel:
         # Components are found at half resolution (four times cheaper; the person is far
         # larger than a pixel pair), the mask and box are then taken at full resolution.
         small = np.ascontiguousarray(fg[::2, ::2])
-        n, _, stats, _ = cv2.connectedComponentsWithStats(small, connectivity=8)
+        n, _, stats, _ = components(small, 8)
         if n <= 1:
             return Silhouette(np.zeros_like(fg), None, 0)
         areas = stats[1:, cv2.CC_STAT_AREA]

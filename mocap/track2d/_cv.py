@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["column_medians", "compare", "median", "u8"]
+__all__ = ["column_medians", "compare", "components", "median", "u8"]
 
 # Subscripting NDArray at runtime is slow (typing checks); do it once.
 _U8 = NDArray[np.uint8]
@@ -24,6 +24,21 @@ _U8 = NDArray[np.uint8]
 def compare(a: NDArray[Any], b: float | NDArray[Any], op: int) -> NDArray[np.uint8]:
     """``cv2.compare``: 255 where ``a op b`` holds, else 0 (same shape as ``a``)."""
     return cast(_U8, cv2.compare(a, b, op))  # type: ignore[call-overload, arg-type]
+
+
+def components(
+    mask: NDArray[np.uint8], connectivity: int = 8
+) -> tuple[int, NDArray[np.int32], NDArray[np.int32], NDArray[np.float64]]:
+    """``cv2.connectedComponentsWithStats(mask, connectivity=...)``: the same labels, stats
+    and centroids (the labelling algorithms number the components alike, in raster order),
+    8-connected by Grana's block-based algorithm. OpenCV 5.1's default for 32-bit labels
+    (Spaghetti) takes ~100 us on a 160x120 mask with a person in it on the 2-core EPYC,
+    Grana's ~35 us: the difference is in the statistics pass over the background."""
+    algorithm = cv2.CCL_GRANA if connectivity == 8 else cv2.CCL_DEFAULT
+    n, labels, stats, centroids = cv2.connectedComponentsWithStatsWithAlgorithm(
+        mask, connectivity, cv2.CV_32S, algorithm)
+    return int(n), cast(NDArray[np.int32], labels), cast(NDArray[np.int32], stats), cast(
+        NDArray[np.float64], centroids)
 
 
 def u8(a: Any) -> NDArray[np.uint8]:

@@ -33,7 +33,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ._cv import column_medians, compare, median
+from ._cv import column_medians, compare, components, median
 
 __all__ = ["feet_detail", "feet_points", "feet_with_doubt", "torso_point"]
 
@@ -239,9 +239,7 @@ def _shoe_split(
     is_shoe = t > 0.5
     shoe = np.zeros(blob.shape, np.uint8)
     shoe[ys[is_shoe], xs[is_shoe]] = 1
-    n_shoe, shoe_labels, shoe_stats, shoe_cents = cv2.connectedComponentsWithStats(
-        shoe, connectivity=8
-    )
+    n_shoe, shoe_labels, shoe_stats, shoe_cents = components(shoe, 8)
     if n_shoe < 2:
         return None
     specks = False
@@ -425,7 +423,7 @@ def feet_detail(
     y_low = box_y + box_h - 1
     y_top = max(0, y_low - int(round(max(2 * fh, band * body_height))) + 1)
     strip = np.ascontiguousarray(silhouette[y_top : y_low + 1])
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(strip, connectivity=8)
+    n, labels, stats, _ = components(strip, 8)
     blob_areas = stats[:, cv2.CC_STAT_AREA].tolist()
     order = (np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1).tolist()
     biggest = float(blob_areas[order[0]]) if n > 1 else 0.0

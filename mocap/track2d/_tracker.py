@@ -60,7 +60,7 @@ from ._blobs import (
     moments_in_contour,
     sleeve_offset,
 )
-from ._cv import compare, u8
+from ._cv import compare, components, u8
 from ._frames import to_bgr
 from ._silhouette_points import feet_detail, torso_point
 from ._skin import SkinModel
@@ -340,7 +340,7 @@ class Tracker:
     ) -> None:
         """Fill NaN skin predictions (ROI px, in place) from unclaimed skin regions
         (``sil``: the silhouette ROI, for the body's middle column)."""
-        n, _, stats, cents = cv2.connectedComponentsWithStats(skin8, connectivity=8)
+        n, _, stats, cents = components(skin8, 8)
         if n <= 1:
             return
         x, y, w, h = bbox_roi

@@ -37,6 +37,12 @@ __all__ = ["BackgroundModel", "Silhouette"]
 
 _KERNEL3 = cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3))
 _KERNEL5 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
+_SQUARE5 = cv2.getStructuringElement(cv2.MORPH_RECT, (5, 5))
+
+
+def _grid(image: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    """The pixels of a 10-px grid from (3, 3), ``(N, 3)`` in raster order."""
+    return image[3::10, 3::10].reshape(-1, 3)
 
 
 @dataclass(frozen=True)
@@ -94,9 +100,9 @@ class BackgroundModel:
         ).astype(np.uint8)
         self._calls = 0
         self.last_gain: tuple[float, float, float] = (1.0, 1.0, 1.0)
-        # A 10-px grid: about 770 samples for 320x240, plenty for a median of gains.
-        ys, xs = np.mgrid[3:h:10, 3:w:10]
-        self._grid = (ys.ravel(), xs.ravel())
+        # The background's side of the gains on that grid, kept until the background moves.
+        self._grid_of: NDArray[np.uint8] | None = None
+        self._grid_bg = np.empty((0, 3), np.float32)
 
     @property
     def size(self) -> tuple[int, int]:
@@ -123,10 +129,13 @@ class BackgroundModel:
         return cls(median, 1.4826 * mad + 0.5, **kwargs)  # type: ignore[arg-type]
 
     def _gain(self, bgr: NDArray[np.uint8]) -> tuple[float, float, float]:
-        ys, xs = self._grid
-        f = bgr[ys, xs].astype(np.float32) + 1.0
-        b = self.background[ys, xs].astype(np.float32) + 1.0
-        g = column_medians(f / b)
+        # A 10-px grid from (3, 3): about 770 samples for 320x240, plenty for a median of
+        # gains (a strided view: no index arrays).
+        if self._grid_of is not self.background:
+            self._grid_of = self.background
+            self._grid_bg = _grid(self.background).astype(np.float32) + 1.0
+        f = _grid(bgr).astype(np.float32) + 1.0
+        g = column_medians(f / self._grid_bg)
         return (float(g[0]), float(g[1]), float(g[2]))
 
     def subtract(self, frame: NDArray[np.uint8]) -> Silhouette:
@@ -147,8 +156,11 @@ class BackgroundModel:
         # values saturate like the sum), 6x cheaper than cv2.transform's float pass.
         total = cv2.add(cv2.add(diff[0], diff[1]), diff[2])
         fg = compare(total, self.threshold, cv2.CMP_GT)
-        fg = u8(cv2.morphologyEx(fg, cv2.MORPH_OPEN, _KERNEL3))
-        fg = u8(cv2.morphologyEx(fg, cv2.MORPH_CLOSE, _KERNEL3))
+        # A 3x3 opening, then a 3x3 closing: erode, dilate, dilate, erode, where the two
+        # dilations are one by 5x5 (square kernels add up; the same mask, one pass less).
+        fg = u8(cv2.erode(fg, _KERNEL3))
+        fg = u8(cv2.dilate(fg, _SQUARE5))
+        fg = u8(cv2.erode(fg, _KERNEL3))
         return self._largest(fg)
 
     def _largest(self, fg: NDArray[np.uint8]) -> Silhouette:

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -37,6 +38,7 @@ from numpy.typing import NDArray
 __all__ = [
     "BlobEstimate",
     "deform_ellipse",
+    "deform_ellipses",
     "ellipse_points",
     "initial_labelling",
     "moments_in_contour",
@@ -105,20 +107,13 @@ def ellipse_points(
     Returns ``(points (n, 2), normals (n, 2) unit, axes (2,))``; semi-axes (major first)
     are at least 1.5 px.
     """
-    # Closed-form eigen decomposition of the symmetric 2x2 covariance (no LAPACK call).
-    a, b, c = float(cov[0][0]), float(cov[0][1]), float(cov[1][1])
-    half_tr, diff = 0.5 * (a + c), 0.5 * (a - c)
-    root = math.sqrt(diff * diff + b * b)
-    phi = 0.5 * math.atan2(2.0 * b, a - c)
-    a0 = max(scale * math.sqrt(max(half_tr + root, 0.0)), 1.5)
-    a1 = max(scale * math.sqrt(max(half_tr - root, 0.0)), 1.5)
+    mx, my, a0, a1, cp, sp = _ellipse_frame(mean, cov, scale)
     circle = _circle(n)  # (n, 2) cos, sin
-    cp, sp = math.cos(phi), math.sin(phi)
     # On (n, 2) arrays, in the same order of operations as per coordinate (same values,
     # half the numpy calls): x = mean_x + cp lx - sp ly, y = mean_y + sp lx + cp ly.
     axes = np.array([a0, a1])
     local = circle * axes
-    points = (np.array([float(mean[0]), float(mean[1])]) + local[:, :1] * (cp, sp)
+    points = (np.array([mx, my]) + local[:, :1] * (cp, sp)
               + local[:, 1:] * (-sp, cp))
     grad = circle / axes
     norm = np.sqrt((grad * grad).sum(axis=1))[:, None]
@@ -133,13 +128,12 @@ def _circle(n: int) -> NDArray[np.float64]:
 
 
 class _Window(NamedTuple):
-    """The constant arrays of :func:`deform_ellipse` for one (points, search, half-window)."""
+    """The constant arrays of :func:`deform_ellipses` for one (points, search, half-window)."""
 
     u: NDArray[np.float64]  # (1, 1, k, 1) sample offsets along the normal
     lines: NDArray[np.float64]  # (1, 3, 1) the three lines across it
     offsets: NDArray[np.int64]  # (2 d + 1,) candidate boundary offsets
     tie: NDArray[np.float64]  # the tie-break toward the initial ellipse
-    rows: NDArray[np.intp]  # arange(n_points)
     ends: NDArray[np.int64]  # (3 m,) each window's start, middle and end in the profile
     trio: NDArray[np.intp]  # (n_points, 3) previous, own and next contour point
 
@@ -153,11 +147,22 @@ def _window_geometry(n_points: int, d_max: int, h: int) -> _Window:
         lines=np.array([-1.0, 0.0, 1.0])[None, :, None],
         offsets=offsets,
         tie=1e-3 * np.abs(offsets),
-        rows=np.arange(n_points),
         ends=np.concatenate([offsets + d_max, offsets + d_max + h, offsets + d_max + 2 * h]),
         trio=np.stack([(np.arange(n_points) - 1) % n_points, np.arange(n_points),
                        (np.arange(n_points) + 1) % n_points], axis=1),
     )
+
+
+@functools.lru_cache(maxsize=256)
+def _reach_masks(searches: tuple[int, ...], d_max: int, h: int
+                 ) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
+    """For blobs searching ``searches`` px within a common ``d_max``: ``(B, 1, 2 (d_max +
+    h))`` 1 on the samples each blob's own search takes, 0 elsewhere, and ``(B, 1,
+    2 d_max + 1)`` the offsets it would not try."""
+    k = 2 * (d_max + h)
+    own = np.array([[d_max - d <= j < d_max + d + 2 * h for j in range(k)] for d in searches])
+    tried = np.array([[abs(o) <= d for o in range(-d_max, d_max + 1)] for d in searches])
+    return own[:, None, :].astype(np.float32), ~tried[:, None, :]
 
 
 def deform_ellipse(
@@ -185,42 +190,110 @@ def deform_ellipse(
 
     Returns ``(contour (n_points, 2) float32, fraction of points that found a boundary)``.
     """
-    points, normals, axes = ellipse_points(mean, cov, n_points)
+    return deform_ellipses([likelihood], [mean], [cov], n_points=n_points,
+                           half_window=half_window, search=search,
+                           min_contrast=min_contrast, eps=eps)[0]
+
+
+def deform_ellipses(
+    likelihoods: Sequence[NDArray[np.float32]],
+    means: Sequence[NDArray[np.floating]],
+    covs: Sequence[NDArray[np.floating]],
+    *,
+    n_points: int = 24,
+    half_window: int = 3,
+    search: int | None = None,
+    min_contrast: float = 0.35,
+    eps: float = 0.05,
+) -> list[tuple[NDArray[np.float32], float]]:
+    """:func:`deform_ellipse` of several blobs at once (blob ``b`` on ``likelihoods[b]``):
+    the same contours to the bit, in one pass of array operations for all of them instead
+    of one each (a blob's work is a few dozen operations on arrays of a few hundred
+    elements, so their count is the cost).
+
+    Every blob is searched to the largest blob's reach; the samples beyond a blob's own
+    reach are zeroed before the running sums (so its sums are those of its own samples)
+    and the offsets beyond it are not candidates.
+    """
     h = int(half_window)
+    n_blobs = len(means)
+    # ellipse_points of every blob at once, on (B, n) x and y planes in its order of
+    # operations (the same values): the eigen decomposition per blob in Python scalars,
+    # then x = mean_x + lx cp - ly sp, y = mean_y + lx sp + ly cp and the normals.
+    scal = np.array([_ellipse_frame(mean, cov) for mean, cov in zip(means, covs, strict=True)])  # (B, 6)
+    mx, my, a0, a1, cp, sp = (scal[:, c : c + 1] for c in range(6))
+    circle = _circle(n_points)
+    cos, sin = circle[:, 0], circle[:, 1]
+    lx, ly = cos * a0, sin * a1
+    px = mx + lx * cp + ly * -sp
+    py = my + lx * sp + ly * cp
+    gx, gy = cos / a0, sin / a1
+    norm = np.sqrt(gx * gx + gy * gy)
+    nx = (gx * cp + gy * -sp) / norm
+    ny = (gx * sp + gy * cp) / norm
     if search is None:
         # Python scalars: np.clip on a scalar costs more than the rest of this line.
-        search = min(max(round(0.6 * ((float(axes[0]) + float(axes[1])) / 2) + 2), 4), 12)
-    d_max = int(search)
+        searches = tuple(min(max(round(0.6 * ((e[2] + e[3]) / 2) + 2), 4), 12)
+                         for e in scal.tolist())
+    else:
+        searches = (int(search),) * n_blobs
+    d_max = max(searches)
     k = 2 * (d_max + h)
     g = _window_geometry(n_points, d_max, h)
-    # Sample positions (n_points * 3 lines, k) along each normal, three lines wide, as one
-    # (x, y) map: the line through point p at l px across its normal n is p + l (-n_y, n_x)
-    # (exactly x - l n_y, y + l n_x), sampled at p + l (-n_y, n_x) + u n.
-    across = normals[:, ::-1] * _FLIP_X
-    base = points[:, None, :] + g.lines * across[:, None, :]  # (n, 3, 2)
-    xy = (base[:, :, None, :] + g.u * normals[:, None, None, :]).astype(np.float32)
-    samples = cv2.remap(likelihood, xy.reshape(n_points * 3, k, 2), None, cv2.INTER_LINEAR,
-                        borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
-    prof = samples.reshape(n_points, 3, k).sum(axis=1) * (1.0 / 3.0)
-    csum = np.zeros((n_points, k + 1))
-    np.cumsum(prof, axis=1, out=csum[:, 1:])
-    # The window's start, middle and end in one gather: (n, 3 m) -> three (n, m) views.
-    ends = csum[:, g.ends]
+    # Sample positions (B, n_points, 3 lines, k) along each normal, three lines wide, as
+    # x and y maps: the line through point p at l px across its normal n is
+    # p + l (-n_y, n_x), sampled at p + l (-n_y, n_x) + u n.
+    lines, u = g.lines[..., 0], g.u[0, 0, :, 0]  # (1, 3), (k,)
+    base_x = px[:, :, None] + lines * (ny * -1.0)[:, :, None]  # (B, n, 3)
+    base_y = py[:, :, None] + lines * nx[:, :, None]
+    map_x = (base_x[..., None] + u * nx[:, :, None, None]).astype(np.float32)
+    map_y = (base_y[..., None] + u * ny[:, :, None, None]).astype(np.float32)
+    samples = np.empty((n_blobs, n_points * 3, k), np.float32)
+    for b, lik in enumerate(likelihoods):
+        cv2.remap(lik, map_x[b].reshape(n_points * 3, k), map_y[b].reshape(n_points * 3, k),
+                  cv2.INTER_LINEAR, dst=samples[b], borderMode=cv2.BORDER_CONSTANT,
+                  borderValue=0.0)
+    prof = samples.reshape(n_blobs, n_points, 3, k).sum(axis=2) * (1.0 / 3.0)
+    if len(set(searches)) > 1:
+        keep, untried = _reach_masks(searches, d_max, h)
+        np.multiply(prof, keep, out=prof)  # (likelihoods are finite and >= 0: exact zeros)
+    csum = np.zeros((n_blobs, n_points, k + 1))
+    np.cumsum(prof, axis=2, out=csum[:, :, 1:])
+    # The window's start, middle and end in one gather: (B, n, 3 m) -> three (B, n, m).
+    ends = csum[:, :, g.ends]
     m = len(g.offsets)
-    mid = ends[:, m : 2 * m]
-    inner = mid - ends[:, :m]
-    outer = ends[:, 2 * m :] - mid
+    mid = ends[:, :, m : 2 * m]
+    inner = mid - ends[:, :, :m]
+    outer = ends[:, :, 2 * m :] - mid
     j = 1.0 / (np.abs(h - (inner + outer)) / h + eps)
     # Among equally good offsets prefer the one nearest the initial ellipse.
-    score = np.where((inner - outer) > min_contrast * h, j - g.tie, -np.inf)
-    best = np.argmax(score, axis=1)
-    found = np.isfinite(score[g.rows, best])
+    valid = (inner - outer) > min_contrast * h
+    if len(set(searches)) > 1:
+        valid &= ~untried
+    score = np.where(valid, j - g.tie, -np.inf)
+    best = np.argmax(score, axis=2)
+    found = valid.any(axis=2)  # where one qualifies, the best one does
     d = np.where(found, g.offsets[best], 0).astype(np.float64)
     if n_points >= 3:
         # Circular 3-point median (of whole-pixel offsets: exact).
-        d = np.sort(d[g.trio], axis=1)[:, 1]
-    contour = points + d[:, None] * normals
-    return contour.astype(np.float32), np.count_nonzero(found) / n_points
+        d = np.sort(d[:, g.trio], axis=2)[:, :, 1]
+    contours = np.stack([px + d * nx, py + d * ny], axis=2).astype(np.float32)
+    edges = found.sum(axis=1) / n_points
+    return [(contours[b], float(edges[b])) for b in range(n_blobs)]
+
+
+def _ellipse_frame(mean: NDArray[np.floating], cov: NDArray[np.floating],
+                   scale: float = 2.0) -> tuple[float, float, float, float, float, float]:
+    """``(mean x, mean y, semi-axes a0 >= a1 (at least 1.5 px), cos phi, sin phi)`` of the
+    ``scale``-sigma ellipse of ``(mean, cov)`` (closed-form eigen decomposition of the
+    symmetric 2x2, no LAPACK call)."""
+    a, b, c = float(cov[0][0]), float(cov[0][1]), float(cov[1][1])
+    half_tr, diff = 0.5 * (a + c), 0.5 * (a - c)
+    root = math.sqrt(diff * diff + b * b)
+    phi = 0.5 * math.atan2(2.0 * b, a - c)
+    a0 = max(scale * math.sqrt(max(half_tr + root, 0.0)), 1.5)
+    a1 = max(scale * math.sqrt(max(half_tr - root, 0.0)), 1.5)
+    return float(mean[0]), float(mean[1]), a0, a1, math.cos(phi), math.sin(phi)
 
 
 def moments_in_contour(

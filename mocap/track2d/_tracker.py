@@ -54,7 +54,7 @@ from mocap.layout import (
 from ._background import BackgroundModel, Silhouette
 from ._bare import arm_ends, bare_share, hand_at_arm_end, hand_on_skin, head_from_top, thin_skin
 from ._blobs import (
-    deform_ellipse,
+    deform_ellipses,
     ellipse_points,
     initial_labelling,
     moments_in_contour,
@@ -691,6 +691,10 @@ class Tracker:
         # it in. (Zeroed sparsely in copies: cheaper than comparing whole label images.)
         several = (counts >= self.min_blob_pixels).sum() > 1
         labelled = labels >= 0
+        # Each blob's pixels and initial ellipse first; then the boundary search of all
+        # the blobs in view at once (deform_ellipses: one pass of array operations).
+        searched: list[tuple[int, NDArray[np.uint8], NDArray[np.float32],
+                             NDArray[np.float64], NDArray[np.float64], float]] = []
         for k, i in enumerate(_SKIN):
             if counts[k] < self.min_blob_pixels:
                 continue
@@ -716,28 +720,33 @@ class Tracker:
             if occluded[i]:
                 # 3.3.5: no boundary search for a hidden blob; its initial ellipse stands.
                 contour = ellipse_points(mu0, cov0, self.n_points)[0].astype(np.float32)
-                mean, cov, area, c = mu0, cov0, float(len(pts)), 0.3
+                positions[i] = mu0 + origin
+                covs[i] = cov0
+                areas[i] = float(len(pts))
+                conf[i] = 0.3
+                contours[i] = contour + origin.astype(np.float32)
             else:
-                contour, edge = deform_ellipse(
-                    blob_lik, mu0, cov0, n_points=self.n_points, half_window=self.half_window
-                )
-                res = moments_in_contour(blob_skin, contour)
-                if res is None:
-                    mean, cov, area = mu0, cov0, float(len(pts))
-                else:
-                    mean, cov, area = res
-                if i != 1 and self.sleeve_correction:
-                    mean = mean + sleeve_offset(mean, cov, sil_roi, skin8)
-                c = edge
-                if i == 1 and self.head_cover < 1.0:
-                    covered = _covered_fraction(sil_roi, skin8, mu0, cov0)
-                    self.last_head_cover = covered
-                    if covered > self._cover_limit(covered, mu0, cov0, pred_roi):
-                        ambiguous[1] = True
+                searched.append((i, blob_skin, blob_lik, mu0, cov0, float(len(pts))))
+        deformed = deform_ellipses([b[2] for b in searched], [b[3] for b in searched],
+                                   [b[4] for b in searched], n_points=self.n_points,
+                                   half_window=self.half_window) if searched else []
+        for (i, blob_skin, _, mu0, cov0, count), (contour, edge) in zip(searched, deformed, strict=True):
+            res = moments_in_contour(blob_skin, contour)
+            if res is None:
+                mean, cov, area = mu0, cov0, count
+            else:
+                mean, cov, area = res
+            if i != 1 and self.sleeve_correction:
+                mean = mean + sleeve_offset(mean, cov, sil_roi, skin8)
+            if i == 1 and self.head_cover < 1.0:
+                covered = _covered_fraction(sil_roi, skin8, mu0, cov0)
+                self.last_head_cover = covered
+                if covered > self._cover_limit(covered, mu0, cov0, pred_roi):
+                    ambiguous[1] = True
             positions[i] = mean + origin
             covs[i] = cov
             areas[i] = area
-            conf[i] = c
+            conf[i] = edge
             contours[i] = contour + origin.astype(np.float32)
 
         self.last_bare = self.bare_share < 1.0 and bare_share(skin8, sil_roi) > self.bare_share

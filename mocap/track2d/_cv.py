@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["column_medians", "compare", "components", "median", "u8"]
+__all__ = ["column_medians", "compare", "components", "median", "nonzero_xy", "u8"]
 
 # Subscripting NDArray at runtime is slow (typing checks); do it once.
 _U8 = NDArray[np.uint8]
@@ -39,6 +39,16 @@ def components(
         mask, connectivity, cv2.CV_32S, algorithm)
     return int(n), cast(NDArray[np.int32], labels), cast(NDArray[np.int32], stats), cast(
         NDArray[np.float64], centroids)
+
+
+def nonzero_xy(mask: NDArray[np.uint8]) -> NDArray[np.int32]:
+    """``(N, 2)`` int32 ``(x, y)`` of the non-zero pixels of a 2-D uint8 ``mask`` in raster
+    order: ``np.stack(np.nonzero(mask)[::-1], axis=1)``, by ``cv2.findNonZero`` (~6 us for
+    4,500 pixels of a 130x70 mask on the 2-core EPYC, against ~30 us for ``np.nonzero``)."""
+    found = cv2.findNonZero(mask)
+    if found is None:
+        return np.zeros((0, 2), np.int32)
+    return cast(NDArray[np.int32], found.reshape(-1, 2))
 
 
 def u8(a: Any) -> NDArray[np.uint8]:

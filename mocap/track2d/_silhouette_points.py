@@ -33,7 +33,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ._cv import column_medians, compare, components, median
+from ._cv import column_medians, compare, components, median, nonzero_xy
 
 __all__ = ["feet_detail", "feet_points", "feet_with_doubt", "torso_point"]
 
@@ -89,18 +89,18 @@ def torso_point(
     # (Dilation done as a distance transform: five times faster than a large disc kernel.)
     grow = cv2.distanceTransform(cv2.bitwise_not(core), cv2.DIST_L2, 3)
     region = cv2.bitwise_and(compare(grow, frac * peak, cv2.CMP_LE), silhouette)
-    ys, xs = np.nonzero(region)
-    if len(xs) == 0:
+    pix = nonzero_xy(region)
+    if len(pix) == 0:
         return None
     # 1-D coordinate arrays and plain sums: a few thousand pixels, so the cost is in the
     # number of numpy temporaries, not the arithmetic.
-    fx = xs.astype(np.float64)
-    fy = ys.astype(np.float64)
+    fx = pix[:, 0].astype(np.float64)
+    fy = pix[:, 1].astype(np.float64)
     keep: NDArray[np.bool_] | None = None
     lower: NDArray[np.bool_] | None = None
     if head is not None and np.isfinite(head).all():
         hx, hy = float(head[0]), float(head[1])
-        cx, cy = float(fx.mean()), float(fy.mean())
+        cx, cy = float(fx.sum()) / len(fx), float(fy.sum()) / len(fy)  # = .mean()
         dx, dy = fx - hx, fy - hy
         for _ in range(2):
             ax, ay = cx - hx, cy - hy
@@ -431,8 +431,8 @@ def feet_detail(
     blobs = [k for k in order[:2] if blob_areas[k] >= max(6.0, 0.12 * biggest)]
     pixels = []
     for k in blobs:
-        ys, xs = np.nonzero(labels == k)
-        pixels.append((xs.astype(np.float64), (ys + y_top).astype(np.float64)))
+        pix = nonzero_xy(compare(labels, k, cv2.CMP_EQ))
+        pixels.append((pix[:, 0].astype(np.float64), (pix[:, 1] + y_top).astype(np.float64)))
     pred = np.full((2, 2), np.nan) if predicted is None else np.asarray(predicted, np.float64)
     known = np.isfinite(pred).all(axis=1)
     result: list[tuple[NDArray[np.float64], NDArray[np.float64], float] | None] = [None, None]

@@ -60,7 +60,7 @@ from ._blobs import (
     moments_in_contour,
     sleeve_offset,
 )
-from ._cv import compare, components, u8
+from ._cv import compare, components, nonzero_xy, u8
 from ._frames import to_bgr
 from ._silhouette_points import feet_detail, torso_point
 from ._skin import SkinModel
@@ -675,8 +675,9 @@ class Tracker:
         pred_given = pred_roi.copy()
         if np.isnan(pred_roi[1:4]).any():
             self._acquire(skin8, pred_roi, (bx - x0, by - y0, bw, bh), sil_roi)
-        ys, xs = np.nonzero(skin8)
-        xy = np.stack([xs, ys], axis=1).astype(np.float64)
+        pix = nonzero_xy(skin8)
+        xs, ys = pix[:, 0], pix[:, 1]
+        xy = pix.astype(np.float64)
         default_r = np.array([0.0, 0.065, 0.035, 0.035]) * bh
         radius = np.where(self._area[: 4] > 0, np.sqrt(self._area[:4] / np.pi), default_r)
         gate = 2.5 * radius[1:4] + 0.04 * bh + 4.0

@@ -33,7 +33,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ._cv import column_medians, compare, components, median, nonzero_xy
+from ._cv import column_medians, compare, components, median, nonzero_xy, u8
 
 __all__ = ["feet_detail", "feet_points", "feet_with_doubt", "torso_point"]
 
@@ -88,7 +88,7 @@ def torso_point(
     # the hips and shoulders than the core's own.
     # (Dilation done as a distance transform: five times faster than a large disc kernel.)
     grow = cv2.distanceTransform(cv2.bitwise_not(core), cv2.DIST_L2, 3)
-    region = cv2.bitwise_and(compare(grow, frac * peak, cv2.CMP_LE), silhouette)
+    region = u8(cv2.bitwise_and(compare(grow, frac * peak, cv2.CMP_LE), silhouette))
     pix = nonzero_xy(region)
     if len(pix) == 0:
         return None

@@ -320,10 +320,13 @@ class Tracker:
         lost it, until the integration node has caught up)."""
         if self.reacquire_after <= 0:
             return
+        # Python bools and ints for the three rows (numpy scalars cost ~1 us a read).
+        given = np.isfinite(pred).all(axis=1).tolist()
+        hidden, lost = occluded.tolist(), self._lost.tolist()
         for i in _SKIN:
-            if occluded[i] or not np.isfinite(pred[i]).all():
+            if hidden[i] or not given[i]:
                 continue
-            if self.reacquire_after <= self._lost[i] < _NEVER:  # lost since it was found
+            if self.reacquire_after <= lost[i] < _NEVER:  # lost since it was found
                 pred[i] = np.nan
                 self._doubt[i] = _DOUBT_FRAMES
             elif self._doubt[i] > 0:
@@ -678,19 +681,22 @@ class Tracker:
         pix = nonzero_xy(skin8)
         xs, ys = pix[:, 0], pix[:, 1]
         xy = pix.astype(np.float64)
-        default_r = np.array([0.0, 0.065, 0.035, 0.035]) * bh
-        radius = np.where(self._area[: 4] > 0, np.sqrt(self._area[:4] / np.pi), default_r)
-        gate = 2.5 * radius[1:4] + 0.04 * bh + 4.0
+        # Gates in Python scalars (the same values as on arrays): 2.5 blob radii (from the
+        # area last seen, else a default share of the box height) + 0.04 bh + 4 px.
+        gate = np.array([2.5 * (math.sqrt(area / math.pi) if area > 0 else share * bh)
+                         + 0.04 * bh + 4.0
+                         for area, share in zip(self._area[1:4].tolist(), (0.065, 0.035, 0.035),
+                                                strict=True)])
         shapes = None
         if np.isfinite(self._cov[1:4]).all():
             # Sizes of the blobs when last seen whole, inflated a little for motion blur.
             shapes = self._cov[1:4] * 1.2 + _EYE2
         labels = initial_labelling(xy, pred_roi[1:4], gate, shapes)
-        counts = np.bincount(labels + 1, minlength=len(_SKIN) + 1)[1:]
+        counts = np.bincount(labels + 1, minlength=len(_SKIN) + 1)[1:].tolist()
         # Pixels labelled to another blob count as non-skin for this one's boundary and
         # centroid, so a hand in front of the face neither grows over the face nor averages
         # it in. (Zeroed sparsely in copies: cheaper than comparing whole label images.)
-        several = (counts >= self.min_blob_pixels).sum() > 1
+        several = sum(c >= self.min_blob_pixels for c in counts) > 1
         labelled = labels >= 0
         # Each blob's pixels and initial ellipse first; then the boundary search of all
         # the blobs in view at once (deform_ellipses: one pass of array operations).

@@ -321,8 +321,9 @@ class Tracker:
         if self.reacquire_after <= 0:
             return
         # Python bools and ints for the three rows (numpy scalars cost ~1 us a read).
-        given = np.isfinite(pred).all(axis=1).tolist()
-        hidden, lost = occluded.tolist(), self._lost.tolist()
+        given: list[bool] = np.isfinite(pred).all(axis=1).tolist()
+        hidden: list[bool] = occluded.tolist()
+        lost: list[int] = self._lost.tolist()
         for i in _SKIN:
             if hidden[i] or not given[i]:
                 continue

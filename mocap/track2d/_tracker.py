@@ -321,7 +321,7 @@ class Tracker:
         if self.reacquire_after <= 0:
             return
         # Python bools and ints for the three rows (numpy scalars cost ~1 us a read).
-        given: list[bool] = np.isfinite(pred).all(axis=1).tolist()
+        given: list[bool] = np.isfinite(pred).all(axis=1).tolist()  # type: ignore[assignment]
         hidden: list[bool] = occluded.tolist()
         lost: list[int] = self._lost.tolist()
         for i in _SKIN:

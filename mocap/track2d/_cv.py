@@ -19,6 +19,8 @@ __all__ = ["column_medians", "compare", "components", "median", "nonzero_xy", "u
 
 # Subscripting NDArray at runtime is slow (typing checks); do it once.
 _U8 = NDArray[np.uint8]
+_I32 = NDArray[np.int32]
+_F64 = NDArray[np.float64]
 
 
 def compare(a: NDArray[Any], b: float | NDArray[Any], op: int) -> NDArray[np.uint8]:
@@ -37,8 +39,7 @@ def components(
     algorithm = cv2.CCL_GRANA if connectivity == 8 else cv2.CCL_DEFAULT
     n, labels, stats, centroids = cv2.connectedComponentsWithStatsWithAlgorithm(
         mask, connectivity, cv2.CV_32S, algorithm)
-    return int(n), cast(NDArray[np.int32], labels), cast(NDArray[np.int32], stats), cast(
-        NDArray[np.float64], centroids)
+    return int(n), cast(_I32, labels), cast(_I32, stats), cast(_F64, centroids)
 
 
 def nonzero_xy(mask: NDArray[np.uint8]) -> NDArray[np.int32]:
@@ -48,7 +49,7 @@ def nonzero_xy(mask: NDArray[np.uint8]) -> NDArray[np.int32]:
     found = cv2.findNonZero(mask)
     if found is None:
         return np.zeros((0, 2), np.int32)
-    return cast(NDArray[np.int32], found.reshape(-1, 2))
+    return cast(_I32, found.reshape(-1, 2))
 
 
 def u8(a: Any) -> NDArray[np.uint8]:

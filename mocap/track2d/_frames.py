@@ -20,6 +20,8 @@ from numpy.typing import NDArray
 
 __all__ = ["bgr_to_yuyv", "to_bgr"]
 
+_U8 = NDArray[np.uint8]  # subscripted once: at runtime each subscription costs ~10 us
+
 
 def to_bgr(frame: NDArray[np.uint8]) -> NDArray[np.uint8]:
     """Return ``frame`` as a BGR image ``(H, W, 3)`` uint8.
@@ -38,7 +40,7 @@ def to_bgr(frame: NDArray[np.uint8]) -> NDArray[np.uint8]:
     if channels == 2:
         if frame.shape[1] % 2:
             raise ValueError(f"frame: YUYV width must be even, got shape {frame.shape}")
-        return cast(NDArray[np.uint8], cv2.cvtColor(frame, cv2.COLOR_YUV2BGR_YUYV))
+        return cast(_U8, cv2.cvtColor(frame, cv2.COLOR_YUV2BGR_YUYV))
     raise ValueError(f"frame: expected 2 (YUYV) or 3 (BGR) channels, got shape {frame.shape}")
 
 
@@ -46,4 +48,4 @@ def bgr_to_yuyv(bgr: NDArray[np.uint8]) -> NDArray[np.uint8]:
     """Convert a BGR image ``(H, W, 3)`` uint8 (even width) to YUYV ``(H, W, 2)`` uint8."""
     if bgr.dtype != np.uint8 or bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.shape[1] % 2:
         raise ValueError(f"bgr: expected (H, W, 3) uint8 with even W, got {bgr.shape} {bgr.dtype}")
-    return cast(NDArray[np.uint8], cv2.cvtColor(bgr, cv2.COLOR_BGR2YUV_YUYV))
+    return cast(_U8, cv2.cvtColor(bgr, cv2.COLOR_BGR2YUV_YUYV))

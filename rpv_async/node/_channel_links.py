@@ -12,6 +12,12 @@ One :class:`~rpv_async.channel.Endpoint` per node:
 * FSS, async data and start-up/completion messages ride control links, one per pair of PCs
   that talk (the higher PC dials the lower).
 
+Which transport a link uses is the plan's decision (:meth:`rpv_async.config.Plan.transport`);
+this module only carries it out: :attr:`ChannelLinks.transports` maps each kind to how to
+listen and how to dial. A new transport is its module in :mod:`rpv_async.transport`, the
+plan's rule (:func:`rpv_async.config._plan._transport`) and a row here; the channel layer
+takes any transport as it is (``Endpoint.listen`` / ``Endpoint.connect``).
+
 When a peer that will be restarted is lost (``optional`` + ``restart``), :meth:`reconnect`
 re-opens, in the background, the links that the restarted peer's start-up waits for.
 """
@@ -20,18 +26,18 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from typing import Any
 
-from rpv_async import wire
+from rpv_async import transport, wire
 from rpv_async._exceptions import HandshakeError, TransportError
 from rpv_async.channel import Endpoint, InputChannel, Link, LinkHandler, OutputChannel
-from rpv_async.channel import ReceivedFrame as ChannelFrame
-from rpv_async.config import Connection, ConsumerPlan, DelaySpec, OutputRef, Plan
-from rpv_async.node._links import (
+from rpv_async.config import Connection, ConsumerPlan, DelaySpec, OutputRef, Plan, TransportKind
+from rpv_async.node._linktypes import (
     CONNECT_TIMEOUT,
     FrameMeta,
     ReceivedFrame,
@@ -73,13 +79,12 @@ class _Port:
         caller's ``meta`` is left as it is); returns how many consumers it went to."""
         hops = [*meta.hops, (self.pc, time.monotonic())]
         self.sent += 1
-        out = FrameMeta(meta.frame, meta.capture_ts, hops, meta.flags)
         # Only the planned consumers (a link from anyone else holding the secret gets
         # nothing); with broadcast every one of them, without per-frame routing.
         wanted = self.pairs if self.broadcast else {
             (c.pc, c.input) for c in self.consumers if c.gets(meta.frame)}
         to = [lk for lk in self.channel.subscribers if (lk.peer_pc, lk.input_name) in wanted]
-        return self.channel.publish(slot, out, to=to)
+        return self.channel.publish(slot, meta, to=to, hops=hops)
 
     def warm(self) -> None:
         """Touch every slot's pages (page faults now, not on frame 0)."""
@@ -168,6 +173,15 @@ class ChannelLinks:
         self._drm_tg: asyncio.TaskGroup | None = None
         self._reconnects: dict[int, asyncio.Task[None]] = {}
         self._closing = False
+        #: How each transport of the plan is listened on and dialled.
+        self.transports: dict[TransportKind, tuple[
+            Callable[[], Awaitable[None]],
+            Callable[[int, dict[str, Any]], Awaitable[Link]]]] = {
+                "local": (self._listen_local, self._dial_local),
+                "tcp": (self._listen_tcp, self._dial_tcp)}
+        if run_dir is None and any(plan.transport(pc, p) == "local" for p in self._related()):
+            raise ValueError(f"PC {pc}: the plan has Unix-socket links but the node has no "
+                             "run directory (build the plan with local_sockets=False)")
 
     def _authorize(self, peer: int, want: dict[str, Any]) -> str | None:
         """Admit an authenticated peer only for a link the plan has (issue 17: an insider
@@ -188,10 +202,9 @@ class ChannelLinks:
             return None
         output, input_name = want.get("output"), want.get("input")
         oplan = self.plan.node(self.pc).outputs.get(str(output))
-        if oplan is None or oplan.is_async != (kind == "async"):
-            return f"PC {self.pc} has no {kind} output {output!r} in the plan"
-        if (peer, input_name) not in oplan.consumer_pairs and not (
-                kind == "async" and any(c.pc == peer for c in oplan.consumers)):
+        if oplan is None or oplan.is_async:  # async data rides the control links
+            return f"PC {self.pc} has no sync output {output!r} in the plan"
+        if (peer, input_name) not in oplan.consumer_pairs:
             return (f"{peer}.{input_name} is not a planned consumer of {self.pc}.{output} "
                     f"(planned: {', '.join(f'{p}.{i}' for p, i in oplan.consumer_pairs)})")
         if any(lk.output_name == output and lk.input_name == input_name for lk in open_links):
@@ -207,19 +220,34 @@ class ChannelLinks:
         return self.peers | {c.pc for p in self.outputs.values() for c in p.consumers} | {
             e.source.pc for e in self.edges}
 
-    def _local(self, pc: int) -> bool:
-        return self.run_dir is not None and self.conn.node(pc).host == self.node.host
+    # -- the transports (the plan chooses; these carry it out) ----------------------------
+    def _sock(self, pc: int) -> str:
+        assert self.run_dir is not None
+        return os.path.join(self.run_dir, f"{pc}.sock")
+
+    async def _listen_local(self) -> None:
+        self._sock_path = self._sock(self.pc)
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(self._sock_path)
+        await self.ep.listen(functools.partial(transport.listen_unix, self._sock_path))
+
+    async def _listen_tcp(self) -> None:
+        await self.ep.listen(functools.partial(
+            transport.listen_tcp, self.node.host or "127.0.0.1", self.conn.tcp_port(self.pc)))
+
+    async def _dial_local(self, pc: int, want: dict[str, Any]) -> Link:
+        return await self.ep.connect(await transport.connect_unix(self._sock(pc)), **want)
+
+    async def _dial_tcp(self, pc: int, want: dict[str, Any]) -> Link:
+        return await self.ep.connect(await transport.connect_tcp(
+            self.conn.node(pc).host or "127.0.0.1", self.conn.tcp_port(pc)), **want)
 
     async def start(self) -> None:
         """Listen, connect to every peer (retrying until it listens), and wait until every
         expected peer has connected to us."""
-        if self.run_dir is not None:
-            self._sock_path = os.path.join(self.run_dir, f"{self.pc}.sock")
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(self._sock_path)
-            await self.ep.listen_unix(self._sock_path)
-        if any(not self._local(p) for p in self._related()):
-            await self.ep.listen_tcp(self.node.host or "127.0.0.1", self.conn.tcp_port(self.pc))
+        kinds = {self.plan.transport(self.pc, p) for p in self._related()}
+        for kind in sorted(kinds):
+            await self.transports[kind][0]()
         dials = [self._dial(p, {}) for p in sorted(self.peers) if p < self.pc]
         for edge in self.edges:
             spec = self.conn.output(edge.source)
@@ -241,15 +269,10 @@ class ChannelLinks:
 
     async def _dial(self, pc: int, want: dict[str, Any], edge: _Edge | None = None) -> None:
         deadline = time.monotonic() + CONNECT_TIMEOUT
+        dial = self.transports[self.plan.transport(self.pc, pc)][1]
         while True:
             try:
-                if self._local(pc):
-                    assert self.run_dir is not None
-                    link = await self.ep.connect_unix(os.path.join(self.run_dir, f"{pc}.sock"),
-                                                      **want)
-                else:
-                    link = await self.ep.connect_tcp(self.conn.node(pc).host or "127.0.0.1",
-                                                     self.conn.tcp_port(pc), **want)
+                link = await dial(pc, want)
                 break
             except HandshakeError:
                 raise
@@ -312,6 +335,7 @@ class ChannelLinks:
         is closed, and returns nothing before, the callback taking every frame)."""
         assert edge.link is not None and edge.link.input is not None
         channel: InputChannel = edge.link.input
+        channel.source = edge.source  # every frame of this edge says where it came from
         channel.set_callback(lambda frame: self._file(edge, frame))
         try:
             while True:
@@ -321,20 +345,18 @@ class ChannelLinks:
         finally:
             channel.set_callback(None)
 
-    def _file(self, edge: _Edge, frame: ChannelFrame) -> None:
+    def _file(self, edge: _Edge, frame: ReceivedFrame) -> None:
         edge.received += 1
-        ours = ReceivedFrame(frame.meta, frame.array, edge.source, frame.received_ts,
-                             frame.release)
         delay = edge.delay
         if delay is not None and frame.meta.frame in delay.frames:
             # Fault injection: this edge delivers the chosen frames late.
-            def late(f: ReceivedFrame = ours, name: str = edge.input_name) -> None:
+            def late(f: ReceivedFrame = frame, name: str = edge.input_name) -> None:
                 f.arrival = time.monotonic()
                 self.on_frame(name, f)
 
             asyncio.get_running_loop().call_later(delay.ms / 1000.0, late)
             return
-        self.on_frame(edge.input_name, ours)
+        self.on_frame(edge.input_name, frame)
 
     def send_fss(self, pc: int, t: int, due: float) -> None:
         link = self.control.get(pc)

@@ -25,13 +25,17 @@ __all__ = ["CpuWindow", "cpu_model", "machine_record", "save_json"]
 
 
 def cpu_model() -> str:
-    """The CPU's model name as ``lscpu`` gives it (else /proc/cpuinfo; "unknown")."""
+    """The CPU's model name as ``lscpu`` gives it, with its family and model numbers where
+    ``lscpu`` shows them (guests of different generations are all "AMD EPYC": family 23 is
+    Zen 1/2, 26 Zen 5); else /proc/cpuinfo's name; "unknown"."""
     try:
         out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10,
                              env={**os.environ, "LC_ALL": "C"}).stdout
-        for line in out.splitlines():
-            if line.startswith("Model name:"):
-                return line.split(":", 1)[1].strip()
+        fields = dict(line.split(":", 1) for line in out.splitlines() if ":" in line)
+        name = fields.get("Model name", "").strip()
+        family, model = fields.get("CPU family", "").strip(), fields.get("Model", "").strip()
+        if name:
+            return f"{name} (family {family} model {model})" if family and model else name
     except (OSError, subprocess.SubprocessError):
         pass
     try:

@@ -87,11 +87,21 @@ def torso_point(
     # limbs thinner than the disc do not survive. Its centroid is far less sensitive to
     # the hips and shoulders than the core's own.
     # (Dilation done as a distance transform: five times faster than a large disc kernel.)
-    grow = cv2.distanceTransform(cv2.bitwise_not(core), cv2.DIST_L2, 3)
-    region = u8(cv2.bitwise_and(compare(grow, frac * peak, cv2.CMP_LE), silhouette))
+    # Only around the core: a pixel m px outside its box is at least 0.955 m away (the
+    # 3x3 mask's axial step; OpenCV sums the steps in fixed point, so the distances inside
+    # the window are the whole image's).
+    reach = frac * peak
+    cx0, cy0, cw, ch = cv2.boundingRect(core)
+    m = int(math.ceil(reach / 0.95)) + 2
+    h_img, w_img = silhouette.shape
+    x0, y0 = max(cx0 - m, 0), max(cy0 - m, 0)
+    x1, y1 = min(cx0 + cw + m, w_img), min(cy0 + ch + m, h_img)
+    grow = cv2.distanceTransform(cv2.bitwise_not(core[y0:y1, x0:x1]), cv2.DIST_L2, 3)
+    region = u8(cv2.bitwise_and(compare(grow, reach, cv2.CMP_LE), silhouette[y0:y1, x0:x1]))
     pix = nonzero_xy(region)
     if len(pix) == 0:
         return None
+    pix += (x0, y0)
     # 1-D coordinate arrays and plain sums: a few thousand pixels, so the cost is in the
     # number of numpy temporaries, not the arithmetic.
     fx = pix[:, 0].astype(np.float64)

@@ -32,7 +32,10 @@ from collections import Counter
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-__all__ = ["CpuMeter", "NodeCounters", "Verdict", "percentiles"]
+__all__ = ["PEER_STALLED", "CpuMeter", "NodeCounters", "Verdict", "percentiles"]
+
+#: Verdict / skip reason of a frame that could not be processed because a peer stalled.
+PEER_STALLED = "peer_stalled"
 
 
 @dataclass

@@ -33,7 +33,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ._cv import column_medians, compare, median
+from ._cv import column_medians, compare, components, median, nonzero_xy, u8
 
 __all__ = ["feet_detail", "feet_points", "feet_with_doubt", "torso_point"]
 
@@ -87,20 +87,30 @@ def torso_point(
     # limbs thinner than the disc do not survive. Its centroid is far less sensitive to
     # the hips and shoulders than the core's own.
     # (Dilation done as a distance transform: five times faster than a large disc kernel.)
-    grow = cv2.distanceTransform(cv2.bitwise_not(core), cv2.DIST_L2, 3)
-    region = cv2.bitwise_and(compare(grow, frac * peak, cv2.CMP_LE), silhouette)
-    ys, xs = np.nonzero(region)
-    if len(xs) == 0:
+    # Only around the core: a pixel m px outside its box is at least 0.955 m away (the
+    # 3x3 mask's axial step; OpenCV sums the steps in fixed point, so the distances inside
+    # the window are the whole image's).
+    reach = frac * peak
+    cx0, cy0, cw, ch = cv2.boundingRect(core)
+    m = int(math.ceil(reach / 0.95)) + 2
+    h_img, w_img = silhouette.shape
+    x0, y0 = max(cx0 - m, 0), max(cy0 - m, 0)
+    x1, y1 = min(cx0 + cw + m, w_img), min(cy0 + ch + m, h_img)
+    grow = cv2.distanceTransform(cv2.bitwise_not(core[y0:y1, x0:x1]), cv2.DIST_L2, 3)
+    region = u8(cv2.bitwise_and(compare(grow, reach, cv2.CMP_LE), silhouette[y0:y1, x0:x1]))
+    pix = nonzero_xy(region)
+    if len(pix) == 0:
         return None
+    pix += (x0, y0)
     # 1-D coordinate arrays and plain sums: a few thousand pixels, so the cost is in the
     # number of numpy temporaries, not the arithmetic.
-    fx = xs.astype(np.float64)
-    fy = ys.astype(np.float64)
+    fx = pix[:, 0].astype(np.float64)
+    fy = pix[:, 1].astype(np.float64)
     keep: NDArray[np.bool_] | None = None
     lower: NDArray[np.bool_] | None = None
     if head is not None and np.isfinite(head).all():
         hx, hy = float(head[0]), float(head[1])
-        cx, cy = float(fx.mean()), float(fy.mean())
+        cx, cy = float(fx.sum()) / len(fx), float(fy.sum()) / len(fy)  # = .mean()
         dx, dy = fx - hx, fy - hy
         for _ in range(2):
             ax, ay = cx - hx, cy - hy
@@ -239,9 +249,7 @@ def _shoe_split(
     is_shoe = t > 0.5
     shoe = np.zeros(blob.shape, np.uint8)
     shoe[ys[is_shoe], xs[is_shoe]] = 1
-    n_shoe, shoe_labels, shoe_stats, shoe_cents = cv2.connectedComponentsWithStats(
-        shoe, connectivity=8
-    )
+    n_shoe, shoe_labels, shoe_stats, shoe_cents = components(shoe, 8)
     if n_shoe < 2:
         return None
     specks = False
@@ -425,7 +433,7 @@ def feet_detail(
     y_low = box_y + box_h - 1
     y_top = max(0, y_low - int(round(max(2 * fh, band * body_height))) + 1)
     strip = np.ascontiguousarray(silhouette[y_top : y_low + 1])
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(strip, connectivity=8)
+    n, labels, stats, _ = components(strip, 8)
     blob_areas = stats[:, cv2.CC_STAT_AREA].tolist()
     order = (np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1).tolist()
     biggest = float(blob_areas[order[0]]) if n > 1 else 0.0
@@ -433,8 +441,8 @@ def feet_detail(
     blobs = [k for k in order[:2] if blob_areas[k] >= max(6.0, 0.12 * biggest)]
     pixels = []
     for k in blobs:
-        ys, xs = np.nonzero(labels == k)
-        pixels.append((xs.astype(np.float64), (ys + y_top).astype(np.float64)))
+        pix = nonzero_xy(compare(labels, k, cv2.CMP_EQ))
+        pixels.append((pix[:, 0].astype(np.float64), (pix[:, 1] + y_top).astype(np.float64)))
     pred = np.full((2, 2), np.nan) if predicted is None else np.asarray(predicted, np.float64)
     known = np.isfinite(pred).all(axis=1)
     result: list[tuple[NDArray[np.float64], NDArray[np.float64], float] | None] = [None, None]

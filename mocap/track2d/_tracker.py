@@ -54,13 +54,13 @@ from mocap.layout import (
 from ._background import BackgroundModel, Silhouette
 from ._bare import arm_ends, bare_share, hand_at_arm_end, hand_on_skin, head_from_top, thin_skin
 from ._blobs import (
-    deform_ellipse,
+    deform_ellipses,
     ellipse_points,
     initial_labelling,
     moments_in_contour,
     sleeve_offset,
 )
-from ._cv import compare, u8
+from ._cv import compare, components, nonzero_xy, u8
 from ._frames import to_bgr
 from ._silhouette_points import feet_detail, torso_point
 from ._skin import SkinModel
@@ -320,10 +320,14 @@ class Tracker:
         lost it, until the integration node has caught up)."""
         if self.reacquire_after <= 0:
             return
+        # Python bools and ints for the three rows (numpy scalars cost ~1 us a read).
+        given: list[bool] = np.isfinite(pred).all(axis=1).tolist()  # type: ignore[assignment]
+        hidden: list[bool] = occluded.tolist()
+        lost: list[int] = self._lost.tolist()
         for i in _SKIN:
-            if occluded[i] or not np.isfinite(pred[i]).all():
+            if hidden[i] or not given[i]:
                 continue
-            if self.reacquire_after <= self._lost[i] < _NEVER:  # lost since it was found
+            if self.reacquire_after <= lost[i] < _NEVER:  # lost since it was found
                 pred[i] = np.nan
                 self._doubt[i] = _DOUBT_FRAMES
             elif self._doubt[i] > 0:
@@ -340,7 +344,7 @@ class Tracker:
     ) -> None:
         """Fill NaN skin predictions (ROI px, in place) from unclaimed skin regions
         (``sil``: the silhouette ROI, for the body's middle column)."""
-        n, _, stats, cents = cv2.connectedComponentsWithStats(skin8, connectivity=8)
+        n, _, stats, cents = components(skin8, 8)
         if n <= 1:
             return
         x, y, w, h = bbox_roi
@@ -675,22 +679,30 @@ class Tracker:
         pred_given = pred_roi.copy()
         if np.isnan(pred_roi[1:4]).any():
             self._acquire(skin8, pred_roi, (bx - x0, by - y0, bw, bh), sil_roi)
-        ys, xs = np.nonzero(skin8)
-        xy = np.stack([xs, ys], axis=1).astype(np.float64)
-        default_r = np.array([0.0, 0.065, 0.035, 0.035]) * bh
-        radius = np.where(self._area[: 4] > 0, np.sqrt(self._area[:4] / np.pi), default_r)
-        gate = 2.5 * radius[1:4] + 0.04 * bh + 4.0
+        pix = nonzero_xy(skin8)
+        xs, ys = pix[:, 0], pix[:, 1]
+        xy = pix.astype(np.float64)
+        # Gates in Python scalars (the same values as on arrays): 2.5 blob radii (from the
+        # area last seen, else a default share of the box height) + 0.04 bh + 4 px.
+        gate = np.array([2.5 * (math.sqrt(area / math.pi) if area > 0 else share * bh)
+                         + 0.04 * bh + 4.0
+                         for area, share in zip(self._area[1:4].tolist(), (0.065, 0.035, 0.035),
+                                                strict=True)])
         shapes = None
         if np.isfinite(self._cov[1:4]).all():
             # Sizes of the blobs when last seen whole, inflated a little for motion blur.
             shapes = self._cov[1:4] * 1.2 + _EYE2
         labels = initial_labelling(xy, pred_roi[1:4], gate, shapes)
-        counts = np.bincount(labels + 1, minlength=len(_SKIN) + 1)[1:]
+        counts = np.bincount(labels + 1, minlength=len(_SKIN) + 1)[1:].tolist()
         # Pixels labelled to another blob count as non-skin for this one's boundary and
         # centroid, so a hand in front of the face neither grows over the face nor averages
         # it in. (Zeroed sparsely in copies: cheaper than comparing whole label images.)
-        several = (counts >= self.min_blob_pixels).sum() > 1
+        several = sum(c >= self.min_blob_pixels for c in counts) > 1
         labelled = labels >= 0
+        # Each blob's pixels and initial ellipse first; then the boundary search of all
+        # the blobs in view at once (deform_ellipses: one pass of array operations).
+        searched: list[tuple[int, NDArray[np.uint8], NDArray[np.float32],
+                             NDArray[np.float64], NDArray[np.float64], float]] = []
         for k, i in enumerate(_SKIN):
             if counts[k] < self.min_blob_pixels:
                 continue
@@ -716,28 +728,33 @@ class Tracker:
             if occluded[i]:
                 # 3.3.5: no boundary search for a hidden blob; its initial ellipse stands.
                 contour = ellipse_points(mu0, cov0, self.n_points)[0].astype(np.float32)
-                mean, cov, area, c = mu0, cov0, float(len(pts)), 0.3
+                positions[i] = mu0 + origin
+                covs[i] = cov0
+                areas[i] = float(len(pts))
+                conf[i] = 0.3
+                contours[i] = contour + origin.astype(np.float32)
             else:
-                contour, edge = deform_ellipse(
-                    blob_lik, mu0, cov0, n_points=self.n_points, half_window=self.half_window
-                )
-                res = moments_in_contour(blob_skin, contour)
-                if res is None:
-                    mean, cov, area = mu0, cov0, float(len(pts))
-                else:
-                    mean, cov, area = res
-                if i != 1 and self.sleeve_correction:
-                    mean = mean + sleeve_offset(mean, cov, sil_roi, skin8)
-                c = edge
-                if i == 1 and self.head_cover < 1.0:
-                    covered = _covered_fraction(sil_roi, skin8, mu0, cov0)
-                    self.last_head_cover = covered
-                    if covered > self._cover_limit(covered, mu0, cov0, pred_roi):
-                        ambiguous[1] = True
+                searched.append((i, blob_skin, blob_lik, mu0, cov0, float(len(pts))))
+        deformed = deform_ellipses([b[2] for b in searched], [b[3] for b in searched],
+                                   [b[4] for b in searched], n_points=self.n_points,
+                                   half_window=self.half_window) if searched else []
+        for (i, blob_skin, _, mu0, cov0, count), (contour, edge) in zip(searched, deformed, strict=True):
+            res = moments_in_contour(blob_skin, contour)
+            if res is None:
+                mean, cov, area = mu0, cov0, count
+            else:
+                mean, cov, area = res
+            if i != 1 and self.sleeve_correction:
+                mean = mean + sleeve_offset(mean, cov, sil_roi, skin8)
+            if i == 1 and self.head_cover < 1.0:
+                covered = _covered_fraction(sil_roi, skin8, mu0, cov0)
+                self.last_head_cover = covered
+                if covered > self._cover_limit(covered, mu0, cov0, pred_roi):
+                    ambiguous[1] = True
             positions[i] = mean + origin
             covs[i] = cov
             areas[i] = area
-            conf[i] = c
+            conf[i] = edge
             contours[i] = contour + origin.astype(np.float32)
 
         self.last_bare = self.bare_share < 1.0 and bare_share(skin8, sil_roi) > self.bare_share

@@ -151,6 +151,9 @@ def fix_left_right(
             else:
                 strong = _HANDS_OVERRULE if overrule_hands else None
             flips, mirrored = _orient(flips, found, prior, evidence, weak, strong)
+            if q == 0 and not overrule_hands and _hands_far_wrong(
+                    feet, found[::-1] if mirrored else found):
+                flips, mirrored = ~flips, not mirrored
             points = found[::-1].copy() if mirrored else found
             for cam in jobs[q][flips].tolist():
                 _swap(out_uv, out_ok, cam, a, b, out_xy)
@@ -237,6 +240,26 @@ def _hands_evidence(feet: NDArray[np.float64] | None) -> _Evidence:
         return float((points[1] - points[0])[:2] @ feet_lateral)
 
     return evidence
+
+
+# Hands this far apart (metres, across the feet's left-right axis) on the wrong sides are
+# mislabelled even against the prediction: a swap picked up at acquisition (a view seen from
+# behind) that the prediction would otherwise carry for good. Arms crossed in front of the
+# body put the hands at most 0.44 m apart the other way round (studio `cross`, two seeds);
+# every other motion keeps them 0.40-0.62 m apart on their own sides.
+_HANDS_FAR_WRONG = 0.5
+
+
+def _hands_far_wrong(feet: NDArray[np.float64] | None, hands: NDArray[np.float64]) -> bool:
+    """Whether the (left, right) ``hands`` are beyond :data:`_HANDS_FAR_WRONG` apart on the
+    wrong sides of the body as the ``feet`` (left, right) say (feet 0.1 m apart or more)."""
+    if feet is None or not (np.isfinite(feet).all() and np.isfinite(hands).all()):
+        return False
+    lateral = (feet[1] - feet[0])[:2]
+    norm = float(np.linalg.norm(lateral))
+    if norm < _FEET_MIN_APART:
+        return False
+    return float((hands[1] - hands[0])[:2] @ lateral) / norm <= -_HANDS_FAR_WRONG
 
 
 def _swap(uv: NDArray[np.float64], ok: NDArray[np.bool_], cam: int, a: int, b: int,

@@ -34,6 +34,7 @@ __all__ = ["HAND_LENGTH", "HEAD_LENGTH", "arm_ends", "bare_share", "hand_at_arm_
 HEAD_LENGTH = 0.13
 HAND_LENGTH = 0.108
 _PIXEL_VAR = np.eye(2) / 12.0
+_ROI_MARGIN = 4  # the tracker's ROI: the silhouette's bounding box and this many pixels
 
 Blob = tuple[NDArray[np.float64], NDArray[np.float64], float]
 
@@ -64,13 +65,19 @@ def head_from_top(
     rows_any = np.flatnonzero(sil.any(axis=1))
     if rows_any.size == 0 or length < 3:
         return None
+    # The head sits above the torso: the column of the silhouette's thickest point (the
+    # bare torso's core; arms and legs are thinner). A prediction farther than half a head
+    # length from that column, or none, is not trusted for the column (a raised hand
+    # beside the head pulled the old median-of-the-top-rows column onto itself, and the
+    # 3-D head followed it for the rest of the motion: the `cross`).
+    dist = cv2.distanceTransform(sil, cv2.DIST_L2, 3)
+    core_x = float(np.unravel_index(int(np.argmax(dist)), dist.shape)[1])
     if np.isfinite(pred).all():
         cx, y_from = float(pred[0]), max(0.0, float(pred[1]) - 1.2 * length)
+        if abs(cx - core_x) > 0.5 * length:
+            cx, y_from = core_x, float(rows_any[0])
     else:
-        top = int(rows_any[0])
-        band = sil[top : top + max(2, int(0.2 * (rows_any[-1] - top)))]
-        cols = np.flatnonzero(band.any(axis=0))
-        cx, y_from = float(np.median(cols)), float(top)
+        cx, y_from = core_x, float(rows_any[0])
     mean = None
     for _ in range(2):  # centre the column band on the head found
         x0, x1 = max(0, int(round(cx - half))), min(w, int(round(cx + half)) + 1)
@@ -87,7 +94,7 @@ def head_from_top(
         if ys.size < 4:
             return None
         mean, cov, area = _moments(xs + float(x0), ys + float(top))
-        cx = float(mean[0])
+        cx = float(np.clip(mean[0], core_x - 0.5 * length, core_x + 0.5 * length))
     assert mean is not None
     return mean, cov, area
 
@@ -102,7 +109,18 @@ def thin_skin(skin8: NDArray[np.uint8], body_px: float) -> NDArray[np.uint8]:
     solid = cv2.morphologyEx(skin8, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
     rim = max(3, int(round(0.03 * body_px)) | 1)
     broad = cv2.dilate(cv2.morphologyEx(solid, cv2.MORPH_OPEN, disc), np.ones((rim, rim), np.uint8))
-    return np.asarray(cv2.bitwise_and(skin8, cv2.bitwise_not(broad)), np.uint8)
+    thin = np.asarray(cv2.bitwise_and(skin8, cv2.bitwise_not(broad)), np.uint8)
+    # Bare lower legs are as thin as arms: the skin that stands on the floor (reaches the
+    # silhouette's lowest rows, here the ROI's) and starts below the waist is a leg, not
+    # an arm (a hand predicted low beside the thigh slid onto the knee and stayed there).
+    h = thin.shape[0]
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(thin, connectivity=8)
+    top, height = stats[1:, cv2.CC_STAT_TOP], stats[1:, cv2.CC_STAT_HEIGHT]
+    legs = 1 + np.flatnonzero((top + height >= h - _ROI_MARGIN - 0.05 * body_px)
+                              & (top >= 0.45 * h))
+    if legs.size:
+        thin[np.isin(labels, legs)] = 0
+    return thin
 
 
 def hand_at_arm_end(

@@ -102,9 +102,21 @@ def test_optionally_hands_on_the_wrong_sides_are_relabelled_against_the_predicti
                            overrule_hands=True)
     np.testing.assert_allclose(fixed.uv, group.project(X), atol=1e-9)
     assert fixed.swapped[:, 0].all()
-    # Off by default: the prediction decides.
-    plain = fix_left_right(group, uv, np.ones((6, 6), bool), predicted=swapped_prediction)
+    # Off by default, the prediction decides while the hands are under 0.5 m apart
+    # (here 0.4 m: arms crossed put them up to 0.44 m apart the other way round) ...
+    near = X.copy()
+    near[2], near[3] = X[2] * (2 / 3, 2 / 3, 1.0), X[3] * (2 / 3, 2 / 3, 1.0)
+    uv_near = group.project(near)
+    uv_near[:, [2, 3]] = uv_near[:, [3, 2]]
+    near_prediction = near.copy()
+    near_prediction[[2, 3]] = near[[3, 2]]
+    plain = fix_left_right(group, uv_near, np.ones((6, 6), bool), predicted=near_prediction)
     assert not plain.swapped[:, 0].any()
+    # ... and beyond that (0.6 m) the hands are relabelled even so: a swap picked up at
+    # acquisition that the prediction would carry for good (the hard studio's `turn`).
+    far = fix_left_right(group, uv, np.ones((6, 6), bool), predicted=swapped_prediction)
+    np.testing.assert_allclose(far.uv, group.project(X), atol=1e-9)
+    assert far.swapped[:, 0].all()
     # Hands close together (crossing in front of the chest): the prediction decides.
     Y = X.copy()
     Y[2], Y[3] = X[2] * (0.1, 0.1, 1.0), X[3] * (0.1, 0.1, 1.0)

@@ -182,8 +182,51 @@ def test_offline_run_on_hard_session(tmp_path) -> None:  # type: ignore[no-untyp
     err = point_errors(run.results, {t: studio.ground_truth(t).points for t in range(frames)})
     found = np.isfinite(err[5:])  # after the first frames (acquisition)
     # Tolerances: the issue's targets for this session are 30 / 80 mm; a 20-frame run
-    # (half a second of walking) is checked with a margin against noise in its few samples.
-    assert found.mean() >= 0.9
-    assert np.nanmedian(err[5:]) <= 0.035
-    assert np.nanpercentile(err[5:], 95) <= 0.12
+    # (a third of a second of walking) measures 16.6 / 95.8 mm, all found (2026-12-24:
+    # the p95 is the left foot and the right hand), checked with a margin against noise
+    # in its few samples.
+    assert found.mean() >= 0.95
+    assert np.nanmedian(err[5:]) <= 0.025
+    assert np.nanpercentile(err[5:], 95) <= 0.11
     assert "model_warnings" in run.summary
+
+
+def test_bare_head_above_the_torso_not_a_raised_hand() -> None:
+    # `cross` starts with both hands beside the face: without a prediction (acquisition),
+    # or with one gone onto the raised hand, the head is the silhouette above the torso's
+    # core, not the hand (the top rows' median column once put it there in two of the four
+    # views, and the 3-D head followed the hand for the rest of the motion).
+    from mocap.offline import train_skin
+    from mocap.track2d import Tracker
+
+    studio = Studio(4, "cross", 0, frames=10, fps=60, **HARD)
+    skin = train_skin(studio)
+    truth = studio.ground_truth(0)
+    for c in range(4):
+        for wrong in (False, True):
+            tracker = Tracker(skin, BackgroundModel(studio.background(c)))
+            pred = None
+            if wrong:  # the head predicted on the hand farther from it
+                pred = truth.uv[c].copy()
+                far = int(np.argmax([np.hypot(*(truth.uv[c, k] - truth.uv[c, 1]))
+                                     for k in (2, 3)]))
+                pred[1] = truth.uv[c, 2 + far]
+            obs = tracker.update(studio.render(c, 0).yuyv, pred)
+            assert tracker.last_bare
+            # 1 px ~ 16 mm here; the hand is 15-25 px from the head.
+            err = float(np.hypot(*(obs.positions[1] - truth.uv[c, 1])))
+            assert err <= 2.0, (c, wrong, err)
+
+
+def test_thin_skin_leaves_out_bare_legs() -> None:
+    # An arm hanging beside the body and a bare lower leg standing on the floor are both
+    # thin skin; only the arm may hold a hand.
+    from mocap.track2d._bare import thin_skin
+
+    body = 100.0
+    skin = np.zeros((108, 60), np.uint8)  # the ROI: a 100 px person and 4 px margins
+    skin[30:70, 5:9] = 255  # forearm and hand, ending above the knees
+    skin[60:104, 30:35] = 255  # shank and foot, down to the silhouette's lowest row
+    thin = thin_skin(skin, body)
+    assert thin[30:70, 5:9].all()
+    assert not thin[60:104, 30:35].any()

@@ -25,7 +25,10 @@ of points, before triangulation:
    (``overrule_hands``), hands clearly on the wrong
    sides (the hands' left-right vector against the feet's, product beyond 0.04 m^2, e.g.
    0.4 m by 0.1 m) are relabelled even against the prediction, which undoes a swap picked
-   up while the hands crossed in front of the body once they are apart again.
+   up while the hands crossed in front of the body once they are apart again. Always, hands
+   more than 0.5 m apart across the feet's left-right axis on the wrong sides are
+   relabelled (crossed arms put them at most 0.44 m apart that way round on the studio):
+   a swap picked up at acquisition, carried by the prediction for good otherwise.
 3. Cameras that see only **one** of the two points: the observation is relabelled when it
    reprojects much closer to the other point of the pair.
 

@@ -53,6 +53,9 @@ from mocap.fusion import (
     select_pair,
 )
 from mocap.geometry import CameraGroup
+from mocap.layout import LEFT_FOOT as _LEFT_FOOT
+from mocap.layout import N_POINTS
+from mocap.layout import RIGHT_FOOT as _RIGHT_FOOT
 
 __all__ = [
     "LEARNED_DETECTOR",
@@ -65,8 +68,6 @@ __all__ = [
     "observation_arrays",
 ]
 
-N_POINTS = 6
-_LEFT_FOOT, _RIGHT_FOOT = 4, 5
 _FEET_HISTORY = 8  # predicted_views() feet kept for the foot model (Integrator._feet_used)
 
 #: :class:`Integrator` options for a learned 2-D stage (``detector: keypoints``): views
@@ -362,6 +363,7 @@ class Integrator:
         present: ArrayLike | None = None,
         doubtful: ArrayLike | None = None,
         confidence: ArrayLike | None = None,
+        foot_model: bool = True,
     ) -> FrameResult:
         """Integrate one frame's 2-D observations.
 
@@ -379,6 +381,8 @@ class Integrator:
                 reconstruct (:func:`mocap.fusion.fuse_points`); default none.
             confidence: ``(C, 6)`` the 2-D stage's confidence in [0, 1]; used only with
                 ``weight_by_confidence``.
+            foot_model: False skips the foot model for this frame (a live node that is
+                behind sheds it to catch up); it runs only where the integrator has it.
 
         Returns:
             The :class:`FrameResult`; the prediction for the next frame is updated.
@@ -418,7 +422,7 @@ class Integrator:
 
         fused = fuse(obs, ok, doubt)
         clock.lap("fuse")
-        if self.foot_model:
+        if self.foot_model and foot_model:
             offsets = self._foot_offsets(fused, prior, int(frame))
             if offsets is not None:
                 # Fused again with the feet moved: the corrected feet may settle their

@@ -5,7 +5,10 @@ on a node of its own).
 ``mocap.integrate`` arguments: the input block of :mod:`mocap.nodes._camera` (``session`` or
 ``cameras``/``motion``/``seed``/``frames``: it needs the same calibration, and the ground
 truth when there is one), plus ``mode`` (``nview`` | ``pair``), ``foot_model`` (default
-true: :class:`mocap.pipeline.Integrator`'s silhouette foot correction, ~2.5 ms a frame),
+true: :class:`mocap.pipeline.Integrator`'s silhouette foot correction, ~1.5 ms a frame),
+``foot_model_shed`` (default 0.25: a frame that starts more than this many frame times
+after it was due skips the foot model, so that a node that fell behind catches up rather
+than drops frames; counted as ``foot_model_shed_frames``; null: never),
 ``detector`` (``blobs`` | ``keypoints``, as on the capture nodes: ``keypoints`` fuses with
 :func:`mocap.detectors.fusion_options`, the learned detector's -- per-view left/right
 labels, views weighted by the blobs layout's confidence, no foot model),
@@ -43,11 +46,23 @@ from typing import Any
 import numpy as np
 
 from mocap.fusion import Method
+from mocap.layout import (
+    BLOB_CONFIDENCE,
+    BLOB_OCCLUDED,
+    BLOB_VISIBLE,
+    N_POINTS,
+    decode_blobs,
+    decode_pose,
+    encode_pose,
+    encode_predicted,
+    encode_views,
+    encode_visibility,
+)
 from mocap.nodes._camera import open_run_input
-from mocap.nodes._layout import decode_blobs, encode_pose, encode_views
 from mocap.nodes._stats import StageClock, single_threaded
 from mocap.offline import RunInput
 from mocap.pipeline import FrameResult, Integrator
+from rpv_async.node import AsyncInputs, Inputs, Outputs, TaskContext, task_context
 
 __all__ = [
     "INJECTED_DROP",
@@ -75,7 +90,7 @@ class IntegrateState:
     mosaic: bool = False
     mosaic_every: int = 1
     expected: int = 0
-    node: Any = None
+    context: TaskContext | None = None  # None outside a node (a test calling pre)
     latencies: list[float] = field(default_factory=list)
     absent: list[int] = field(default_factory=list)
     results: list[FrameResult] = field(default_factory=list)
@@ -85,6 +100,11 @@ class IntegrateState:
     drop_share: float = 0.0
     drops: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
     stream: Any = None  # mocap.stream.PoseStreams: the ``stream:`` arg's targets
+    # Frames that start later than this after their due time (capture + lag frames, in
+    # seconds) skip the foot model (``foot_model_shed``), counted in ``feet_shed``.
+    shed_after_s: float = float("inf")
+    due_after_s: float = 0.0
+    feet_shed: int = 0
 
 
 def integrate_pre(args: dict[str, Any]) -> IntegrateState:
@@ -107,20 +127,30 @@ def integrate_pre(args: dict[str, Any]) -> IntegrateState:
         options["foot_model"] = bool(args["foot_model"])
     # The cameras track frame f with the prediction made after frame f - 1 - lag (this
     # node runs lag frames behind them): the foot model must compare with that one.
-    me = getattr(args.get("_node"), "me", None)
+    context = task_context(args)
     integrator = Integrator(pipe.cameras, fps=fps, model=pipe.integrator.model,
                             mode=mode,  # type: ignore[arg-type]
-                            views_lag=int(getattr(me, "lag", 1)), **options)
+                            views_lag=1 if context is None else context.lag, **options)
     share = float(args.get("drop_share", 0.0))
     if not 0.0 <= share < 1.0:
         raise ValueError(f"drop_share: expected a fraction in [0, 1), got {share!r}")
     state = IntegrateState(source=source, integrator=integrator, cameras=list(pipe.cameras),
                            clock=StageClock(args.get("_pc")), drop_share=share,
                            drops=np.random.default_rng(int(args.get("drop_seed", 0))))
+    # Overload shedding: a frame that starts more than `foot_model_shed` frame times after
+    # it was due (held behind a busy worker, or the node descheduled) is fused without the
+    # foot model (~40 % of the node's CPU), so the node catches up instead of dropping the
+    # next frames (docs/fusion.md, "Live").
+    shed = args.get("foot_model_shed", 0.25)
+    if shed is not None:
+        if float(shed) < 0:
+            raise ValueError(f"foot_model_shed: expected frame times >= 0 or null, got {shed!r}")
+        state.shed_after_s = float(shed) / fps
+    state.due_after_s = int(getattr(me, "lag", 1)) / fps
     _warm_up(state)
     state.absent = [0] * len(state.cameras)
     state.expected = int(args.get("_frames") or 0)
-    state.node = args.get("_node")
+    state.context = context
     if args.get("stream"):
         from mocap.stream import PoseStreams
 
@@ -164,7 +194,8 @@ def _gathered(value: Any, n: int) -> list[Any]:
     return [value] + [None] * (n - 1)
 
 
-def integrate_user(inputs: Any, outputs: Any, async_inputs: Any, state: IntegrateState) -> None:
+def integrate_user(inputs: Inputs, outputs: Outputs, async_inputs: AsyncInputs,
+                   state: IntegrateState) -> None:
     """One frame: fuse the cameras that arrived, fit, predict, send the prediction back."""
     if state.started is None:
         state.started = time.monotonic()
@@ -191,15 +222,15 @@ def integrate_user(inputs: Any, outputs: Any, async_inputs: Any, state: Integrat
             state.run.add(state.results[-1], images)
 
 
-def _integrate(inputs: Any, outputs: Any, state: IntegrateState) -> None:
+def _integrate(inputs: Inputs, outputs: Outputs, state: IntegrateState) -> None:
     c = len(state.cameras)
     blobs = _gathered(inputs["blobs"], c)
-    uv = np.full((c, 6, 2), np.nan)
-    seen = np.zeros((c, 6), dtype=bool)
+    uv = np.full((c, N_POINTS, 2), np.nan)
+    seen = np.zeros((c, N_POINTS), dtype=bool)
     present = np.zeros(c, dtype=bool)
     learned = state.integrator.weight_by_confidence
-    confidence = np.zeros((c, 6))
-    doubtful = np.zeros((c, 6), dtype=bool) if learned else None
+    confidence = np.zeros((c, N_POINTS))
+    doubtful = np.zeros((c, N_POINTS), dtype=bool) if learned else None
     for k, arr in enumerate(blobs[:c]):
         uv[k], seen[k], present[k] = decode_blobs(arr)
         if not present[k]:
@@ -208,13 +239,18 @@ def _integrate(inputs: Any, outputs: Any, state: IntegrateState) -> None:
             # A learned detector's low-confidence points: found, not visible, not occluded
             # (mocap.pipeline.doubtful_observations), and its confidence as view weight.
             row = np.asarray(arr, dtype=np.float64)
-            confidence[k] = row[:, 4]
-            doubtful[k] = np.isfinite(uv[k]).all(axis=1) & (row[:, 2] <= 0.5) & (row[:, 3] <= 0.5)
+            confidence[k] = row[:, BLOB_CONFIDENCE]
+            doubtful[k] = (np.isfinite(uv[k]).all(axis=1) & (row[:, BLOB_VISIBLE] <= 0.5)
+                           & (row[:, BLOB_OCCLUDED] <= 0.5))
     frame = int(inputs.frame)
     meta = inputs.meta.get("blobs")
     capture = float(meta.capture_ts) if meta is not None and meta.capture_ts else 0.0
+    on_time = True
+    if capture and state.integrator.foot_model:
+        on_time = time.monotonic() - capture - state.due_after_s <= state.shed_after_s
+        state.feet_shed += int(not on_time)
     result = state.integrator.integrate(frame, frame / state.integrator.fps, uv, seen, present,
-                                        doubtful, confidence)
+                                        doubtful, confidence, foot_model=on_time)
     views = state.integrator.predicted_views()
     wired = _async_outputs(state)
     if "views" in wired:
@@ -223,9 +259,9 @@ def _integrate(inputs: Any, outputs: Any, state: IntegrateState) -> None:
             views, frame + 1 if made_for is None else made_for,
             state.integrator.predicted_motion()))
     if "predicted" in wired:
-        outputs.send_async("predicted", result.predicted_next.astype(np.float32))
+        outputs.send_async("predicted", encode_predicted(result.predicted_next))
     if "visibility" in wired:
-        outputs.send_async("visibility", views.visible.astype(np.uint8))
+        outputs.send_async("visibility", encode_visibility(views.visible))
     if "pose" in outputs:
         encode_pose(result, outputs["pose"])
     if capture:
@@ -233,12 +269,10 @@ def _integrate(inputs: Any, outputs: Any, state: IntegrateState) -> None:
     state.results.append(result)
 
 
-def _async_outputs(state: IntegrateState) -> set[str]:
-    node = state.node
-    spec = getattr(node, "spec", None)
-    if spec is None:
-        return {"predicted", "visibility"}
-    return {name for name, o in spec.outputs.items() if o.is_async}
+def _async_outputs(state: IntegrateState) -> frozenset[str]:
+    if state.context is None:
+        return frozenset({"predicted", "visibility"})
+    return state.context.async_outputs
 
 
 def _stats(state: IntegrateState) -> Any:
@@ -249,11 +283,10 @@ def _stats(state: IntegrateState) -> Any:
     # A camera's frames that did not arrive are not drops of this node (it went on with the
     # others): they are reported per camera, as frames missing at integration.
     missing = {name: n for name, n in zip(names, state.absent, strict=True)}
-    counters = getattr(state.node, "counters", None)
-    if counters is not None:
-        own = dict(counters.dropped())
+    if state.context is not None:
+        own = state.context.dropped()
         if own:
-            drops[f"pc{state.node.pc}"] = own
+            drops[f"pc{state.context.pc}"] = own
     expected = state.expected or len(state.results)
     wall = None if state.started is None else time.monotonic() - state.started
     return RunStats(frames_expected=expected, wall_s=wall,
@@ -262,7 +295,8 @@ def _stats(state: IntegrateState) -> Any:
                            "runner": "rpv cluster (mocap.integrate)",
                            "camera_frames_missing_at_integration": missing,
                            "camera_absences": _absences(state, names),
-                           "images_missing_with_blobs": state.images_missing})
+                           "images_missing_with_blobs": state.images_missing,
+                           "foot_model_shed_frames": state.feet_shed})
 
 
 def _absences(state: IntegrateState, names: list[str], limit: int = 20) -> dict[str, Any]:
@@ -322,6 +356,7 @@ def _truth(state: IntegrateState) -> dict[int, Any] | None:
 def _brief(summary: dict[str, Any], state: IntegrateState) -> dict[str, Any]:
     brief: dict[str, Any] = {
         "frames": summary["frames"],
+        "foot_model_shed_frames": state.feet_shed,
         "latency_ms": summary["latency_ms"],
         "frames_by_contributing_cameras": summary["frames_by_contributing_cameras"],
     }
@@ -357,20 +392,20 @@ def output_pre(args: dict[str, Any]) -> OutputState:
                        expected=int(args.get("_frames") or 0))
 
 
-def output_user(inputs: Any, outputs: Any, async_inputs: Any, state: OutputState) -> None:
+def output_user(inputs: Inputs, outputs: Outputs, async_inputs: AsyncInputs,
+                state: OutputState) -> None:
     """One frame: keep the integration node's pose."""
     pose = inputs["pose"]
     if pose is None:
         return
-    arr = np.asarray(pose, dtype=np.float64)
+    rows = decode_pose(pose)
     c = len(state.cameras)
-    method = arr[:, 6].astype(np.int8)
     frame = int(inputs.frame)
-    nan_uv = np.full((c, 6, 2), np.nan)
+    nan_uv = np.full((c, N_POINTS, 2), np.nan)
     state.results.append(FrameResult(
-        frame=frame, time=frame / state.fps, points=arr[:, 0:3].copy(), method=method,
-        n_views=arr[:, 7].astype(np.int64), smoothed=arr[:, 3:6].copy(),
-        predicted_next=np.full((6, 3), np.nan), pair=(0, 1), uv_used=nan_uv,
+        frame=frame, time=frame / state.fps, points=rows.points, method=rows.method,
+        n_views=rows.n_views, smoothed=rows.smoothed,
+        predicted_next=np.full((N_POINTS, 3), np.nan), pair=(0, 1), uv_used=nan_uv,
         uv_tracked=nan_uv.copy(), present=np.zeros(c, dtype=bool),
     ))
     meta = inputs.meta.get("pose")

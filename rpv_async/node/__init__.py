@@ -1,12 +1,16 @@
 """The node service (DRM, DPM, DSM, FSM), the task API (``invoke``) and the task registry.
 
 See :mod:`rpv_async.node._service` for the node's life cycle, :mod:`rpv_async.node._modes`
-for the sync checks and error modes, and :mod:`rpv_async.node._task` for what ``user`` gets.
+for the sync checks and error modes, :mod:`rpv_async.node._task` for what ``user`` gets,
+:mod:`rpv_async.node._context` for what a task knows of its node (:class:`TaskContext`) and
+:mod:`rpv_async.node._options` for the per-process :class:`RuntimeOptions`.
 """
 
 from __future__ import annotations
 
+from rpv_async.node._context import TaskContext, task_context
 from rpv_async.node._invoke import invoke, run_node
+from rpv_async.node._options import RuntimeOptions
 from rpv_async.node._service import Node, NodeResult
 from rpv_async.node._task import (
     AsyncInputs,
@@ -32,6 +36,8 @@ __all__ = [
     "NodeCounters",
     "NodeResult",
     "Outputs",
+    "RuntimeOptions",
+    "TaskContext",
     "TaskDef",
     "Verdict",
     "check_args",
@@ -41,4 +47,5 @@ __all__ = [
     "resolve_task",
     "run_node",
     "task",
+    "task_context",
 ]

@@ -196,6 +196,7 @@ def test_bare_head_above_the_torso_not_a_raised_hand() -> None:
     # or with one gone onto the raised hand, the head is the silhouette above the torso's
     # core, not the hand (the top rows' median column once put it there in two of the four
     # views, and the 3-D head followed the hand for the rest of the motion).
+    from mocap.layout import HANDS, HEAD
     from mocap.offline import train_skin
     from mocap.track2d import Tracker
 
@@ -208,13 +209,13 @@ def test_bare_head_above_the_torso_not_a_raised_hand() -> None:
             pred = None
             if wrong:  # the head predicted on the hand farther from it
                 pred = truth.uv[c].copy()
-                far = int(np.argmax([np.hypot(*(truth.uv[c, k] - truth.uv[c, 1]))
-                                     for k in (2, 3)]))
-                pred[1] = truth.uv[c, 2 + far]
+                far = max(HANDS, key=lambda k: float(np.hypot(*(truth.uv[c, k]
+                                                                   - truth.uv[c, HEAD]))))
+                pred[HEAD] = truth.uv[c, far]
             obs = tracker.update(studio.render(c, 0).yuyv, pred)
             assert tracker.last_bare
             # 1 px ~ 16 mm here; the hand is 15-25 px from the head.
-            err = float(np.hypot(*(obs.positions[1] - truth.uv[c, 1])))
+            err = float(np.hypot(*(obs.positions[HEAD] - truth.uv[c, HEAD])))
             assert err <= 2.0, (c, wrong, err)
 
 

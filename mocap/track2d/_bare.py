@@ -65,19 +65,21 @@ def head_from_top(
     rows_any = np.flatnonzero(sil.any(axis=1))
     if rows_any.size == 0 or length < 3:
         return None
-    # The head sits above the torso: the column of the silhouette's thickest point (the
-    # bare torso's core; arms and legs are thinner). A prediction farther than half a head
-    # length from that column, or none, is not trusted for the column (a raised hand
-    # beside the head pulled the old median-of-the-top-rows column onto itself, and the
-    # 3-D head followed it for the rest of the motion: the `cross`).
-    dist = cv2.distanceTransform(sil, cv2.DIST_L2, 3)
-    core_x = float(np.unravel_index(int(np.argmax(dist)), dist.shape)[1])
+    lo, hi = 0.0, float(w)  # where the band's centre may go
     if np.isfinite(pred).all():
         cx, y_from = float(pred[0]), max(0.0, float(pred[1]) - 1.2 * length)
-        if abs(cx - core_x) > 0.5 * length:
-            cx, y_from = core_x, float(rows_any[0])
     else:
-        cx, y_from = core_x, float(rows_any[0])
+        # Acquisition: the head sits above the torso, the column of the silhouette's
+        # thickest point (the bare torso's core; arms and legs are thinner), and the band
+        # stays within half a head length of it. The median column of the top rows lay
+        # between head and a hand raised beside it (`cross`) and the band went to the
+        # hand, which the 3-D head then followed for the rest of the motion. (Not with a
+        # prediction: a body bent forward has its head a head length or more beside the
+        # core in a side view, `reach`.)
+        dist = cv2.distanceTransform(sil, cv2.DIST_L2, 3)
+        cx = float(np.unravel_index(int(np.argmax(dist)), dist.shape)[1])
+        y_from = float(rows_any[0])
+        lo, hi = cx - 0.5 * length, cx + 0.5 * length
     mean = None
     for _ in range(2):  # centre the column band on the head found
         x0, x1 = max(0, int(round(cx - half))), min(w, int(round(cx + half)) + 1)
@@ -94,7 +96,7 @@ def head_from_top(
         if ys.size < 4:
             return None
         mean, cov, area = _moments(xs + float(x0), ys + float(top))
-        cx = float(np.clip(mean[0], core_x - 0.5 * length, core_x + 0.5 * length))
+        cx = float(np.clip(mean[0], lo, hi))
     assert mean is not None
     return mean, cov, area
 

@@ -192,11 +192,11 @@ def test_offline_run_on_hard_session(tmp_path) -> None:  # type: ignore[no-untyp
 
 
 def test_bare_head_above_the_torso_not_a_raised_hand() -> None:
-    # `cross` starts with both hands beside the face: without a prediction (acquisition),
-    # or with one gone onto the raised hand, the head is the silhouette above the torso's
-    # core, not the hand (the top rows' median column once put it there in two of the four
-    # views, and the 3-D head followed the hand for the rest of the motion).
-    from mocap.layout import HANDS, HEAD
+    # `cross` starts with both hands beside the face: without a prediction (acquisition)
+    # the head is the silhouette above the torso's core, not a hand, in every view (on
+    # the `mocap synth --hard` footage, estimated background, the top rows' median column
+    # put it on the hand in two of the four views and the 3-D head followed the hand).
+    from mocap.layout import HEAD
     from mocap.offline import train_skin
     from mocap.track2d import Tracker
 
@@ -204,19 +204,32 @@ def test_bare_head_above_the_torso_not_a_raised_hand() -> None:
     skin = train_skin(studio)
     truth = studio.ground_truth(0)
     for c in range(4):
-        for wrong in (False, True):
-            tracker = Tracker(skin, BackgroundModel(studio.background(c)))
-            pred = None
-            if wrong:  # the head predicted on the hand farther from it
-                pred = truth.uv[c].copy()
-                far = max(HANDS, key=lambda k: float(np.hypot(*(truth.uv[c, k]
-                                                                   - truth.uv[c, HEAD]))))
-                pred[HEAD] = truth.uv[c, far]
-            obs = tracker.update(studio.render(c, 0).yuyv, pred)
-            assert tracker.last_bare
-            # 1 px ~ 16 mm here; the hand is 15-25 px from the head.
-            err = float(np.hypot(*(obs.positions[HEAD] - truth.uv[c, HEAD])))
-            assert err <= 2.0, (c, wrong, err)
+        tracker = Tracker(skin, BackgroundModel(studio.background(c)))
+        obs = tracker.update(studio.render(c, 0).yuyv)
+        assert tracker.last_bare
+        # 1 px ~ 16 mm here; the raised hands are 15-30 px from the head.
+        err = float(np.hypot(*(obs.positions[HEAD] - truth.uv[c, HEAD])))
+        assert err <= 2.0, (c, err)
+
+
+def test_bare_head_found_above_the_core_beside_a_hand_raised_higher() -> None:
+    # A silhouette whose top rows are a raised hand beside the head: at acquisition the
+    # head's column band starts over the torso's core (the old start, the median column
+    # of the top fifth of the rows, lay on the hand and the head was measured there).
+    import cv2
+
+    from mocap.track2d._bare import head_from_top
+
+    sil = np.zeros((170, 100), np.uint8)
+    cv2.ellipse(sil, (50, 95), (18, 32), 0, 0, 360, 255, -1)  # torso
+    cv2.circle(sil, (50, 36), 9, 255, -1)  # head, top row 27
+    cv2.rectangle(sil, (46, 44), (54, 64), 255, -1)  # neck
+    cv2.line(sil, (64, 68), (82, 14), 255, 6)  # raised arm
+    cv2.circle(sil, (82, 12), 5, 255, -1)  # the hand, top row 7
+    found = head_from_top(sil, np.full(2, np.nan), body_px=150.0)
+    assert found is not None
+    x, y = found[0]
+    assert abs(x - 50) <= 1.5 and abs(y - 37) <= 3.0, (x, y)
 
 
 def test_thin_skin_leaves_out_bare_legs() -> None:

@@ -182,8 +182,65 @@ def test_offline_run_on_hard_session(tmp_path) -> None:  # type: ignore[no-untyp
     err = point_errors(run.results, {t: studio.ground_truth(t).points for t in range(frames)})
     found = np.isfinite(err[5:])  # after the first frames (acquisition)
     # Tolerances: the issue's targets for this session are 30 / 80 mm; a 20-frame run
-    # (half a second of walking) is checked with a margin against noise in its few samples.
-    assert found.mean() >= 0.9
-    assert np.nanmedian(err[5:]) <= 0.035
-    assert np.nanpercentile(err[5:], 95) <= 0.12
+    # (a third of a second of walking) measures 16.6 / 95.8 mm, all found (2026-12-24:
+    # the p95 is the left foot and the right hand), checked with a margin against noise
+    # in its few samples.
+    assert found.mean() >= 0.95
+    assert np.nanmedian(err[5:]) <= 0.025
+    assert np.nanpercentile(err[5:], 95) <= 0.11
     assert "model_warnings" in run.summary
+
+
+def test_bare_head_above_the_torso_not_a_raised_hand() -> None:
+    # `cross` starts with both hands beside the face: without a prediction (acquisition)
+    # the head is the silhouette above the torso's core, not a hand, in every view (on
+    # the `mocap synth --hard` footage, estimated background, the top rows' median column
+    # put it on the hand in two of the four views and the 3-D head followed the hand).
+    from mocap.layout import HEAD
+    from mocap.offline import train_skin
+    from mocap.track2d import Tracker
+
+    studio = Studio(4, "cross", 0, frames=10, fps=60, **HARD)
+    skin = train_skin(studio)
+    truth = studio.ground_truth(0)
+    for c in range(4):
+        tracker = Tracker(skin, BackgroundModel(studio.background(c)))
+        obs = tracker.update(studio.render(c, 0).yuyv)
+        assert tracker.last_bare
+        # 1 px ~ 16 mm here; the raised hands are 15-30 px from the head.
+        err = float(np.hypot(*(obs.positions[HEAD] - truth.uv[c, HEAD])))
+        assert err <= 2.0, (c, err)
+
+
+def test_bare_head_found_above_the_core_beside_a_hand_raised_higher() -> None:
+    # A silhouette whose top rows are a raised hand beside the head: at acquisition the
+    # head's column band starts over the torso's core (the old start, the median column
+    # of the top fifth of the rows, lay on the hand and the head was measured there).
+    import cv2
+
+    from mocap.track2d._bare import head_from_top
+
+    sil = np.zeros((170, 100), np.uint8)
+    cv2.ellipse(sil, (50, 95), (18, 32), 0, 0, 360, 255, -1)  # torso
+    cv2.circle(sil, (50, 36), 9, 255, -1)  # head, top row 27
+    cv2.rectangle(sil, (46, 44), (54, 64), 255, -1)  # neck
+    cv2.line(sil, (64, 68), (82, 14), 255, 6)  # raised arm
+    cv2.circle(sil, (82, 12), 5, 255, -1)  # the hand, top row 7
+    found = head_from_top(sil, np.full(2, np.nan), body_px=150.0)
+    assert found is not None
+    x, y = found[0]
+    assert abs(x - 50) <= 1.5 and abs(y - 37) <= 3.0, (x, y)
+
+
+def test_thin_skin_leaves_out_bare_legs() -> None:
+    # An arm hanging beside the body and a bare lower leg standing on the floor are both
+    # thin skin; only the arm may hold a hand.
+    from mocap.track2d._bare import thin_skin
+
+    body = 100.0
+    skin = np.zeros((108, 60), np.uint8)  # the ROI: a 100 px person and 4 px margins
+    skin[30:70, 5:9] = 255  # forearm and hand, ending above the knees
+    skin[60:104, 30:35] = 255  # shank and foot, down to the silhouette's lowest row
+    thin = thin_skin(skin, body)
+    assert thin[30:70, 5:9].all()
+    assert not thin[60:104, 30:35].any()

@@ -43,6 +43,7 @@ it; else ``predicted`` (6, 3) world points, projected here, and
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -54,7 +55,7 @@ from mocap.layout import N_POINTS, decode_predicted, decode_views, decode_visibi
 from mocap.nodes._stats import StageClock, at_low_priority, single_threaded
 from mocap.offline import RunInput, open_input
 from mocap.pipeline import aged_prediction
-from rpv_async.node import AsyncInputs, Inputs, Outputs
+from rpv_async.node import AsyncInputs, Inputs, Outputs, task_context
 
 __all__ = ["CameraState", "capture_post", "capture_pre", "capture_user", "track2d_user"]
 
@@ -165,7 +166,7 @@ def _open_camera(args: dict[str, Any]) -> CameraState:
         track=bool(args.get("track", True)) and tracker is not None,
         fail_at=None if args.get("fail_at") is None else int(args["fail_at"]),
         stop_at=None if args.get("stop_at") is None else int(args["stop_at"]),
-        clock=StageClock(args.get("_pc")),
+        clock=StageClock(args.get("_pc"), profile_dir=_profile_dir(args)),
         recording=recording,
         models=source.models if args.get("source") is not None else {},
     )
@@ -304,3 +305,9 @@ def capture_post(state: CameraState) -> dict[str, Any]:
     if callable(figures):  # the keypoint detector's own figures (pose score, lost frames)
         summary["detector"] = figures()
     return summary
+
+
+def _profile_dir(args: Mapping[str, Any]) -> str | None:
+    """The node's ``--profile-dir`` (TaskContext), for the stage profile; None outside a node."""
+    context = task_context(args)
+    return None if context is None else context.profile_dir

@@ -135,7 +135,9 @@ def integrate_pre(args: dict[str, Any]) -> IntegrateState:
     if not 0.0 <= share < 1.0:
         raise ValueError(f"drop_share: expected a fraction in [0, 1), got {share!r}")
     state = IntegrateState(source=source, integrator=integrator, cameras=list(pipe.cameras),
-                           clock=StageClock(args.get("_pc")), drop_share=share,
+                           clock=StageClock(args.get("_pc"), profile_dir=(
+                               None if context is None else context.profile_dir)),
+                           drop_share=share,
                            drops=np.random.default_rng(int(args.get("drop_seed", 0))))
     # Overload shedding: a frame that starts more than `foot_model_shed` frame times after
     # it was due (held behind a busy worker, or the node descheduled) is fused without the

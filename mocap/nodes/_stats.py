@@ -7,9 +7,11 @@ everything else in that process) from the first frame to the end. Its :meth:`sum
 into the node's ``post()`` result, so ``rpv-sim --summary-json`` shows where each node's
 time went (ms per frame), which is how the live cluster is sized to a 2-core machine.
 
-``MOCAP_PROFILE=DIR`` in a node's environment also runs the task's per-frame calls under
-``cProfile`` and writes ``DIR/pc<N>.prof`` at the end (``python -m pstats DIR/pc7.prof``);
-the profiler costs ~2x, so figures from a profiled run are not timings.
+``rpv-node --profile-dir DIR`` (for ``rpv-sim``'s nodes: ``RPV_PROFILE_DIR=DIR rpv-sim
+...``; the task reads it from its :class:`~rpv_async.node.TaskContext`) also runs the task's per-frame
+calls under ``cProfile`` and writes ``DIR/pc<N>_task.prof`` at the end, beside the node's
+event-loop profile ``DIR/pc<N>.prof`` (``python -m pstats DIR/pc7_task.prof``); the
+profiler costs ~2x, so figures from a profiled run are not timings.
 
 :func:`single_threaded` sets OpenCV's own thread pool to one thread: every node is its own
 process on a machine with few cores, and a pool per process only adds contention (numpy's
@@ -79,16 +81,16 @@ class StageClock:
 
     Args:
         pc: the node's PC number (names the profile file).
+        profile_dir: profile the stages into ``DIR/pc<N>_task.prof`` (``None``: off).
     """
 
-    def __init__(self, pc: Any = None) -> None:
+    def __init__(self, pc: Any = None, profile_dir: str | os.PathLike[str] | None = None) -> None:
         self.pc = pc
         self.stages: dict[str, float] = {}
         self.frames = 0
         self._process_start: float | None = None
         self._profile: Any = None
-        folder = os.environ.get("MOCAP_PROFILE")
-        self._profile_dir = Path(folder) if folder else None
+        self._profile_dir = Path(profile_dir) if profile_dir else None
         if self._profile_dir is not None:
             import cProfile
 
@@ -124,7 +126,7 @@ class StageClock:
                    else round((time.process_time() - self._process_start) / n * 1e3, 2))
         if self._profile is not None and self._profile_dir is not None:
             self._profile_dir.mkdir(parents=True, exist_ok=True)
-            self._profile.dump_stats(str(self._profile_dir / f"pc{self.pc}.prof"))
+            self._profile.dump_stats(str(self._profile_dir / f"pc{self.pc}_task.prof"))
         stages = {k: round(v / n * 1e3, 2) for k, v in self.stages.items()}
         for stage, times in (parts or {}).items():
             stages.update({f"{stage}/{k}": round(v / n * 1e3, 2)

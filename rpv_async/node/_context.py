@@ -44,6 +44,9 @@ class TaskContext:
         connection: the validated connection (a task whose work depends on the graph,
             e.g. ``rpv.split``'s tile layout); ``None`` outside a cluster.
         log: a logger named for this node's task (``rpv_async.task.<keyword>``).
+        profile_dir: where a task may write profiles of its own work (``rpv-node
+            --profile-dir``, :class:`~rpv_async.node.RuntimeOptions`); ``None``: no
+            profiling. The node's own event-loop profile is ``DIR/pc<N>.prof``.
     """
 
     pc: int
@@ -57,18 +60,21 @@ class TaskContext:
                                 repr=False, compare=False)
     drop_counts: Callable[[], dict[str, int]] = field(default=_no_drops, repr=False,
                                                       compare=False)
+    profile_dir: str | None = None
 
     @classmethod
     def of_node(cls, conn: Connection, pc: int, *, lag: int, frames: int | None = None,
-                drop_counts: Callable[[], dict[str, int]] = _no_drops) -> TaskContext:
+                drop_counts: Callable[[], dict[str, int]] = _no_drops,
+                profile_dir: str | None = None) -> TaskContext:
         """The context of node ``pc`` of ``conn`` (``frames``: an override of
-        ``cluster.frames``; ``drop_counts``: the node's live drop counters)."""
+        ``cluster.frames``; ``drop_counts``: the node's live drop counters;
+        ``profile_dir``: the node's ``--profile-dir``)."""
         spec = conn.node(pc)
         return cls(pc=pc, keyword=spec.keyword, frame_rate=conn.cluster.frame_rate,
                    frames=conn.cluster.frames if frames is None else frames, lag=lag,
                    outputs=dict(spec.outputs), connection=conn,
                    log=logging.getLogger(f"rpv_async.task.{spec.keyword}"),
-                   drop_counts=drop_counts)
+                   drop_counts=drop_counts, profile_dir=profile_dir)
 
     @property
     def sync_outputs(self) -> dict[str, OutputSpec]:

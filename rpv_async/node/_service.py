@@ -243,7 +243,8 @@ class Node:
                 drm = tg.create_task(self.links.run_drm(), name="DRM")
                 args = task_args(self.spec.args, TaskContext.of_node(
                     self.conn, self.pc, lag=self.me.lag, frames=self.frames,
-                    drop_counts=self.counters.dropped))
+                    drop_counts=self.counters.dropped,
+                    profile_dir=self.options.profile_dir))
                 args = check_args(self.task, args, pc=self.pc)
                 self.inline = self._inline(args)
                 self.dpm.set_inline(self.inline)

@@ -270,8 +270,7 @@ def test_stage_clock_profile_and_low_priority_set_up(tmp_path: Path,
 
     from mocap.nodes._stats import StageClock, at_low_priority
 
-    monkeypatch.setenv("MOCAP_PROFILE", str(tmp_path / "prof"))
-    clock = StageClock(pc=4)
+    clock = StageClock(pc=4, profile_dir=tmp_path / "prof")
     for _ in range(3):
         clock.frame()
         with clock.stage("work"):
@@ -279,7 +278,7 @@ def test_stage_clock_profile_and_low_priority_set_up(tmp_path: Path,
     summary = clock.summary()
     assert summary["frames"] == 3 and summary["stage_cpu_ms_per_frame"]["work"] > 0
     assert summary["process_cpu_ms_per_frame"] >= summary["stage_cpu_ms_per_frame"]["work"]
-    assert pstats.Stats(str(tmp_path / "prof" / "pc4.prof")).total_calls > 0
+    assert pstats.Stats(str(tmp_path / "prof" / "pc4_task.prof")).total_calls > 0
 
     # The set-up runs on a thread of its own, lowered; the caller's priority is unchanged.
     before = os.getpriority(os.PRIO_PROCESS, 0)

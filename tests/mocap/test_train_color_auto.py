@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from mocap.cli import main as mocap_main
+from mocap.studio import FrameSpec, VideoFileSource
 from mocap.track2d import SkinModel
 
 
@@ -27,16 +28,12 @@ def synth(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _as_images(video: Path, folder: Path) -> list[np.ndarray]:
+    """The video's frames as PNG files ``folder/0000.png`` ..., and as arrays."""
     folder.mkdir()
-    cap = cv2.VideoCapture(str(video))
-    frames = []
-    while True:
-        ok, image = cap.read()
-        if not ok:
-            break
-        cv2.imwrite(str(folder / f"{len(frames):04d}.png"), image)
-        frames.append(image)
-    cap.release()
+    with VideoFileSource(video, FrameSpec(320, 240, "bgr")) as src:
+        frames = [src.read(i).copy() for i in range(len(src))]
+    for i, image in enumerate(frames):
+        cv2.imwrite(str(folder / f"{i:04d}.png"), image)
     return frames
 
 

@@ -54,9 +54,11 @@ timings are noisy).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -232,7 +234,9 @@ class CpuCap:
             raise SystemExit(f"--slow-share: expected a share in (0, 1], got {share}")
         self.share = share
         self.period_us = period_us
-        self.quota_us = max(1000, round(share * (os.cpu_count() or 1) * period_us))
+        # The CPUs this process may use (a cpuset or container can give fewer than the host).
+        cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+        self.quota_us = max(1000, round(share * (cpus or 1) * period_us))
         v2 = (self.V2 / "cgroup.controllers").is_file()
         self.root = self.V2 if v2 else self.V1
         self.v2 = v2
@@ -244,6 +248,8 @@ class CpuCap:
         if v2 and "cpu" not in (cls.V2 / "cgroup.controllers").read_text().split():
             return "cgroup v2 without the cpu controller"
         root = cls.V2 if v2 else cls.V1
+        if v2 and "cpu" not in (root / "cgroup.subtree_control").read_text().split():
+            return "cgroup v2 whose root does not hand the cpu controller to its children"
         if not v2 and not (root / "cpu.cfs_quota_us").is_file():
             return f"no cgroup-v1 cpu controller at {root}"
         if not os.access(root, os.W_OK):
@@ -252,11 +258,15 @@ class CpuCap:
 
     def __enter__(self) -> CpuCap:
         self.path.mkdir()
-        if self.v2:
-            (self.path / "cpu.max").write_text(f"{self.quota_us} {self.period_us}\n")
-        else:
-            (self.path / "cpu.cfs_period_us").write_text(f"{self.period_us}\n")
-            (self.path / "cpu.cfs_quota_us").write_text(f"{self.quota_us}\n")
+        try:
+            if self.v2:
+                (self.path / "cpu.max").write_text(f"{self.quota_us} {self.period_us}\n")
+            else:
+                (self.path / "cpu.cfs_period_us").write_text(f"{self.period_us}\n")
+                (self.path / "cpu.cfs_quota_us").write_text(f"{self.quota_us}\n")
+        except OSError:
+            self.path.rmdir()
+            raise
         return self
 
     def preexec(self) -> None:
@@ -268,6 +278,11 @@ class CpuCap:
         return {k: int(v) for k, v in (line.split() for line in text.splitlines() if line)}
 
     def __exit__(self, *exc: object) -> None:
+        # Whatever is still in the group (rpv-sim's nodes after a timeout killed rpv-sim
+        # alone) is killed: the group cannot be removed with processes in it.
+        for pid in (self.path / "cgroup.procs").read_text().split():
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.kill(int(pid), signal.SIGKILL)
         for _ in range(100):  # the last processes may still be exiting
             try:
                 self.path.rmdir()
@@ -395,6 +410,10 @@ def run_cluster(args: argparse.Namespace, tag: str, *, realtime: bool,
         "lost": sim.get("lost"),
         "restarts": {pc: node.get("restarts") for pc, node in sim.get("nodes", {}).items()
                      if node.get("restarts")},
+        # Frames the integration node fused without the foot model (late: foot_model_shed).
+        "foot_model_shed_frames": {pc: (node.get("task") or {})["foot_model_shed_frames"]
+                                   for pc, node in sim.get("nodes", {}).items()
+                                   if "foot_model_shed_frames" in (node.get("task") or {})},
         "cpu_ms_per_frame": {pc: c.get("process_cpu_ms_per_frame") for pc, c in cpu.items()},
         "stage_cpu_ms_per_frame": {pc: c.get("stage_cpu_ms_per_frame") for pc, c in cpu.items()},
         # The figures above are per frame the task PROCESSED; a frame the runtime dropped
@@ -506,6 +525,9 @@ def print_cluster(runs: dict[str, dict[str, Any]]) -> None:
               f"{m['other_tenants_share']:.0%}")
         print("      live median / p95 mm: " + ", ".join(
             f"{k} {e['median']}/{e['p95']}" for k, e in c["error_3d_live_mm"].items()))
+        for pc, shed in (c.get("foot_model_shed_frames") or {}).items():
+            print(f"      PC {pc}: {shed} of {c['frames_delivered']} frames fused without the "
+                  f"foot model (started late: foot_model_shed)")
         for pc, stages in sorted((c.get("stage_cpu_ms_per_frame") or {}).items()):
             process = (c.get("cpu_ms_per_frame") or {}).get(pc)
             top = sum(v for k, v in stages.items() if "/" not in k)

@@ -21,6 +21,7 @@ The two-stage pipeline of the models' authors (Bazarevsky et al. 2020, "BlazePos
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -204,7 +205,8 @@ def refine_from_heatmap(xy: F64, heatmap: NDArray[np.float32], which: tuple[int,
     cell = LANDMARK_SIZE / side
     half = kernel // 2
     for j in which:
-        cx, cy = int(xy[j, 0] / cell), int(xy[j, 1] / cell)
+        # floor, not int(): a landmark just left of or above the crop is off it, not cell 0
+        cx, cy = math.floor(xy[j, 0] / cell), math.floor(xy[j, 1] / cell)
         x0, x1 = max(0, cx - half), min(side, cx + half + 1)
         y0, y1 = max(0, cy - half), min(side, cy + half + 1)
         if x0 >= x1 or y0 >= y1:

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -100,11 +101,15 @@ class IntegrateState:
     drop_share: float = 0.0
     drops: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
     stream: Any = None  # mocap.stream.PoseStreams: the ``stream:`` arg's targets
-    # Frames that start later than this after their due time (capture + lag frames, in
-    # seconds) skip the foot model (``foot_model_shed``), counted in ``feet_shed``.
+    # Frames that start later than this (seconds) after their best-case start skip the
+    # foot model (``foot_model_shed``), counted in ``feet_shed``. The best case is the
+    # earliest this node has started any frame relative to its frame number, on this
+    # node's own clock: a capture time comes from the source's host, whose monotonic
+    # clock is not ours when the cluster spans machines.
     shed_after_s: float = float("inf")
-    due_after_s: float = 0.0
+    earliest_start_s: float = float("inf")  # min over frames of start - frame / fps
     feet_shed: int = 0
+    now: Callable[[], float] = time.monotonic  # the clock the rule reads (a test's own)
 
 
 def integrate_pre(args: dict[str, Any]) -> IntegrateState:
@@ -148,7 +153,6 @@ def integrate_pre(args: dict[str, Any]) -> IntegrateState:
         if float(shed) < 0:
             raise ValueError(f"foot_model_shed: expected frame times >= 0 or null, got {shed!r}")
         state.shed_after_s = float(shed) / fps
-    state.due_after_s = (1 if context is None else context.lag) / fps
     _warm_up(state)
     state.absent = [0] * len(state.cameras)
     state.expected = int(args.get("_frames") or 0)
@@ -246,10 +250,13 @@ def _integrate(inputs: Inputs, outputs: Outputs, state: IntegrateState) -> None:
                            & (row[:, BLOB_OCCLUDED] <= 0.5))
     frame = int(inputs.frame)
     meta = inputs.meta.get("blobs")
+    # Capture-to-pose latency: the source's clock, so one host's (as rpv-sim runs it).
     capture = float(meta.capture_ts) if meta is not None and meta.capture_ts else 0.0
     on_time = True
-    if capture and state.integrator.foot_model:
-        on_time = time.monotonic() - capture - state.due_after_s <= state.shed_after_s
+    if state.integrator.foot_model and state.shed_after_s != float("inf"):
+        start = state.now() - frame / state.integrator.fps
+        state.earliest_start_s = min(state.earliest_start_s, start)
+        on_time = start - state.earliest_start_s <= state.shed_after_s
         state.feet_shed += int(not on_time)
     result = state.integrator.integrate(frame, frame / state.integrator.fps, uv, seen, present,
                                         doubtful, confidence, foot_model=on_time)

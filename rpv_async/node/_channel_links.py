@@ -284,6 +284,8 @@ class ChannelLinks:
                     raise TransportError(f"cannot connect to PC {pc}: {exc}", peer=pc) from exc
                 await asyncio.sleep(0.02)
         if edge is not None:
+            if link.input is not None:  # tagged before its first frame can be decoded
+                link.input.source = edge.source
             edge.link = link
         else:
             self.control[pc] = link

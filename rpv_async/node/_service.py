@@ -200,13 +200,6 @@ class Node:
         self.fail(why)
 
     # -- what the rest of the node calls ------------------------------------------------
-    def verdict(self, v: Verdict) -> None:
-        self.judge.verdict(v)
-
-    def send_async(self, name: str, value: Any) -> None:
-        """Thread-safe: queue ``value`` on async output ``name`` (never blocks)."""
-        self.control.send_async(name, value)
-
     def summary(self) -> dict[str, Any]:
         return self.report.summary()
 

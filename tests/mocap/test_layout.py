@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Callable
+from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
@@ -34,7 +35,15 @@ def test_the_points_have_one_source() -> None:
     for names in (mocap.body.POINT_NAMES, mocap.track2d.POINT_NAMES, mocap.report.POINT_NAMES,
                   occlusion._OWN_PARTS):
         assert names is L.POINT_NAMES
-    assert mocap.pipeline.N_POINTS is L.N_POINTS
+    # No module but mocap.layout defines the count or the names again (``is`` on a small int
+    # could not tell a copy apart: read the sources).
+    root = Path(mocap.__file__).parent
+    for path in root.rglob("*.py"):
+        if path.name == "layout.py" and path.parent == root:
+            continue
+        text = path.read_text()
+        assert not re.search(r"^\s*N_POINTS\s*(:[^=]*)?=", text, re.M), path
+        assert not re.search(r"^\s*POINT_NAMES\s*(:[^=]*)?=", text, re.M), path
 
 
 def test_the_column_names_match_the_column_indices() -> None:

@@ -289,22 +289,25 @@ def test_stage_clock_profile_and_low_priority_set_up(tmp_path: Path,
 
 
 def test_a_frame_that_starts_late_sheds_the_foot_model() -> None:
-    """A frame that starts far more than foot_model_shed (0.25 frame times, 8 ms) after it
-    was due (its capture plus the node's lag: a node that fell behind) is fused without the
-    foot model and counted; one due a second from now keeps it (no timing margin needed)."""
-    import time
-
+    """A frame that starts more than foot_model_shed (0.25 frame times, 8.3 ms) after its
+    best-case start (the earliest any frame started, relative to its frame number, on the
+    node's own clock: a node that fell behind) is fused without the foot model and
+    counted; 5 ms late keeps it. The node's clock is the test's, so no timing margin."""
     cam = capture_pre({**STUDIO, "_pc": 1})
     integ = integrate_pre({**STUDIO, "_frame_rate": 30.0})
     assert integ.integrator.foot_model
-    for frame, late_s in ((0, 10.0), (1, 10.0), (2, -1.0)):
+    clock = [0.0]
+    integ.now = lambda: clock[0]
+    # Started 0.5 s after frame 0's schedule, then: frame 2 20 ms late (shed), frame 3 5 ms
+    # (kept), frame 4 2 ms early (kept: the new best case), frame 5 7 ms late, which is
+    # 9 ms after frame 4's best case (shed).
+    for frame, late_s in ((0, 0.0), (1, 0.0), (2, 0.020), (3, 0.005), (4, -0.002), (5, 0.007)):
+        clock[0] = 0.5 + frame / 30.0 + late_s
         arrays = {"blobs": np.zeros((6, 6), np.float32),
                   "image": np.zeros((240, 320, 2), np.uint8)}
         capture_user({}, outputs(frame, arrays, Sent()), AsyncInputs({}), cam)
-        # capture = now - lag - late: late 10 s sheds; -1 s (due a second from now) does not.
-        capture = time.monotonic() - integ.due_after_s - late_s
         inputs = Inputs(frame, {"blobs": (arrays["blobs"],), "images": (arrays["image"],)},
-                        {"blobs": FrameMeta(frame, capture)}, False)
+                        {"blobs": FrameMeta(frame, 123.0)}, False)  # a foreign host's clock
         integrate_user(inputs, outputs(frame, {}, Sent()), AsyncInputs({}), integ)
     assert integ.feet_shed == 2
     assert integrate_post(integ)["foot_model_shed_frames"] == 2

@@ -232,7 +232,8 @@ async def test_a_pre_error_on_the_sink_is_blamed_on_the_sink_not_the_sync_pc(
     with open(os.devnull, "w") as devnull:
         result = await simulate(conn, str(file), live=False, out=devnull, timeout=30)
     assert not result.ok and result.failed_pc == 3
-    # The sink's own error, word for word. It may come as itself or inside the quorum
-    # failure the sources' loss of their consumer triggers ("0 of 2 sources alive, ...;
-    # PC 1: node 3 failed: node 3 pre: ..."), whichever the launcher sees first.
-    assert "node 3 pre: OSError: camera of PC 3 cannot be opened" in (result.reason or "")
+    # The sink's own error, word for word, even when its sources' loss (they lose their
+    # consumer) broke its min_sources first: the consumer's own failure is the cause
+    # (rpv_async.launcher._sim; it came out as "0 of 2 sources alive, ...; link 1->3 lost"
+    # in 2 of 10 loaded runs before).
+    assert (result.reason or "").startswith("node 3 pre: OSError: camera of PC 3 cannot be opened")

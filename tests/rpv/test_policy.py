@@ -337,7 +337,7 @@ def test_incomplete_data_actions_on_abort() -> None:
                      ("Start", 1), ("KeepPrevious", 1)]
     deadline = next(a for a in h.trace if a[0] == "WakeAt")
     assert deadline == ("WakeAt", 0)
-    assert isinstance(h.policy.on_deadline(7, 0.0), list)  # a stale wake-up: nothing
+    assert h.policy.on_deadline(7, 0.0) == []  # a stale wake-up: nothing
 
 
 def test_frame_window_pruning_and_staleness() -> None:

@@ -21,6 +21,7 @@ its detections agree with best did not beat :func:`mocap.fusion.fix_left_right_b
 
 from __future__ import annotations
 
+import functools
 import itertools
 
 import numpy as np
@@ -46,14 +47,17 @@ PRIOR_M = 0.08
 MAX_EXHAUSTIVE = 8
 
 
+@functools.cache
 def _subsets(c: int) -> NDArray[np.bool_]:
     """``(S, C)`` every subset of two or more of ``c`` views (beyond
-    :data:`MAX_EXHAUSTIVE` cameras: the pairs, the triples and all of them)."""
+    :data:`MAX_EXHAUSTIVE` cameras: the pairs, the triples and all of them). Built once per
+    camera count (it was rebuilt every frame) and read-only, as it is shared."""
     sizes = range(2, c + 1) if c <= MAX_EXHAUSTIVE else (2, 3, c)
     rows = [m for k in sizes for m in itertools.combinations(range(c), k)]
     out = np.zeros((len(rows), c), dtype=bool)
     for i, m in enumerate(rows):
         out[i, list(m)] = True
+    out.flags.writeable = False
     return out
 
 

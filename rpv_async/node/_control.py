@@ -18,6 +18,7 @@ from collections import deque
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
+from rpv_async.config import OutputSpec
 from rpv_async.node._task import (
     AsyncInputs,
     AsyncValue,
@@ -57,6 +58,14 @@ class ControlRoom:
             n: deque(maxlen=a.num) for n, a in node.spec.async_inputs.items()}
         self.async_delays: list[float] = []
         self.async_refused: dict[str, int] = {}  # "pc.output" -> values refused
+        # (source PC, its async output) -> (its declaration, our async inputs it feeds)
+        self.async_routes: dict[tuple[int, str], tuple[OutputSpec, list[str]]] = {}
+        for iname, aspec in node.spec.async_inputs.items():
+            for ref in aspec.sources:
+                out = node.conn.node(ref.pc).outputs.get(ref.output)
+                if out is not None and out.is_async:
+                    route = self.async_routes.setdefault((ref.pc, ref.output), (out, []))
+                    route[1].append(iname)
         self.loop: asyncio.AbstractEventLoop | None = None
         self.handlers: dict[str, Handler] = {
             K.READY: self._ready, K.CLOCK: self._clock, K.EPOCH: self._epoch,
@@ -91,22 +100,21 @@ class ControlRoom:
     def on_async(self, pc: int, name: str, value: Any, ts: float) -> None:
         # A value the source's declaration does not allow is refused and counted, not
         # handed to the task (a broken or hostile peer; the sender checks its own too).
+        route = self.async_routes.get((pc, name))
         try:
-            out = self.node.conn.node(pc).outputs.get(name)
-            if out is None or not out.is_async:
-                raise ValueError(f"PC {pc} declares no async output {name!r}")
+            if route is None:
+                raise ValueError(f"PC {pc} sends no async output {name!r} to this node")
             decoded = decode_value(value)
-            check_async_value(decoded, out, f"async {name!r} from PC {pc}")
-        except (ValueError, KeyError) as exc:
+            check_async_value(decoded, route[0], f"async {name!r} from PC {pc}")
+        except ValueError as exc:
             self.async_refused[f"{pc}.{name}"] = self.async_refused.get(f"{pc}.{name}", 0) + 1
             log.warning("node.async_refused pc=%d peer=%d output=%s reason=%s",
                         self.pc, pc, name, exc)
             return
         item = AsyncValue(decoded, ts, pc)
         self.async_delays.append(time.monotonic() - ts)
-        for iname, aspec in self.node.spec.async_inputs.items():
-            if any(s.pc == pc and s.output == name for s in aspec.sources):
-                self.async_values[iname].appendleft(item)
+        for iname in route[1]:
+            self.async_values[iname].appendleft(item)
 
     def async_snapshot(self) -> AsyncInputs:
         values: dict[str, Any] = {}

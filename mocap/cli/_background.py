@@ -2,6 +2,7 @@
 
     mocap background choose SESSION_DIR              # -> SESSION_DIR/background/<cam>.png
     mocap background choose cam1.mp4 cam2.mp4 -o DIR # -> DIR/cam1.png, DIR/cam2.png
+    mocap background choose cam1/ cam2/ -o DIR       # image folders (or %04d patterns)
     mocap background record rtsp://cam1/stream -o cam01.png --size 240x426 --frames 30
 
 ``choose`` estimates each video's background with the person excluded
@@ -29,6 +30,7 @@ import cv2
 import numpy as np
 
 from mocap.cli import add_command
+from mocap.cli._footage import footage, open_recording
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -37,7 +39,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     sub = p.add_subparsers(dest="action", required=True)
     c = sub.add_parser("choose", help="find frames the subject stepped out of, else estimate")
     c.add_argument("inputs", nargs="+", metavar="SESSION_DIR | VIDEO",
-                   help="a session folder, or video files (one per camera)")
+                   help="a session folder, or one recording per camera: video files, image "
+                        "folders or patterns (cam1/%%04d.png)")
     c.add_argument("-o", "--output", metavar="DIR",
                    help="folder for <camera>.png (default SESSION_DIR/background)")
     c.add_argument("--max-share", type=float, default=0.002,
@@ -55,35 +58,26 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     r.set_defaults(func=run_record)
 
 
-def _inputs(specs: list[str], output: str | None) -> tuple[list[tuple[str, Path]], Path]:
-    if len(specs) == 1 and Path(specs[0]).is_dir():
-        from mocap.studio import load_session
-
-        session = load_session(specs[0])
-        pairs = [(name, Path(video)) for name, video in session.videos.items()]
-        return pairs, Path(output) if output else Path(specs[0]) / "background"
-    if output is None:
-        raise ValueError("background choose: give -o DIR with video files")
-    pairs = []
-    for spec in specs:
-        path = Path(spec)
-        if not path.is_file():
-            raise FileNotFoundError(f"background choose: video not found: {spec}")
-        pairs.append((path.stem, path))
-    return pairs, Path(output)
+def _inputs(specs: list[str], output: str | None) -> tuple[list[tuple[str, str]], Path]:
+    """The recordings to choose from (``mocap.cli._footage``) and the output folder: a
+    single session folder's own ``background/`` unless ``-o`` says otherwise."""
+    pairs = footage(specs, "background choose")
+    if output is not None:
+        return pairs, Path(output)
+    if len(specs) == 1 and (Path(specs[0]) / "calibration.toml").is_file():
+        return pairs, Path(specs[0]) / "background"
+    raise ValueError("background choose: give -o DIR unless the input is one session folder")
 
 
-def choose(video: Path, *, max_share: float, sample: int) -> tuple[np.ndarray, dict[str, Any]]:
-    """The background of one video and what was done (see the module docstring)."""
-    from mocap.studio import FrameSpec, VideoFileSource
+def choose(location: str | Path, *, max_share: float,
+           sample: int) -> tuple[np.ndarray, dict[str, Any]]:
+    """The background of one recording (a video file, an image folder or pattern) and what
+    was done (see the module docstring)."""
     from mocap.track2d import estimate_background, foreground_share
     from mocap.track2d._bgestimate import frame_gains
 
-    probe = cv2.VideoCapture(str(video))
-    w, h = int(probe.get(cv2.CAP_PROP_FRAME_WIDTH)), int(probe.get(cv2.CAP_PROP_FRAME_HEIGHT))
-    probe.release()
-    with VideoFileSource(video, FrameSpec(w, h, "bgr")) as src:
-        n = len(src)
+    src, n = open_recording(str(location))
+    with src:
         spread = [src.read(int(i)).copy() for i in np.linspace(0, n - 1, min(n, sample))]
         est = estimate_background(spread)
         empty: list[np.ndarray] = []
@@ -119,8 +113,8 @@ def run_choose(args: argparse.Namespace) -> int:
     pairs, out = _inputs(args.inputs, args.output)
     out.mkdir(parents=True, exist_ok=True)
     cameras: dict[str, Any] = {}
-    for name, video in pairs:
-        image, info = choose(video, max_share=args.max_share, sample=args.sample)
+    for name, location in pairs:
+        image, info = choose(location, max_share=args.max_share, sample=args.sample)
         path = out / f"{name}.png"
         if not cv2.imwrite(str(path), image):
             raise ValueError(f"cannot write {path}")

@@ -21,7 +21,6 @@ import argparse
 import glob
 import json
 import sys
-from collections.abc import Sized
 from pathlib import Path
 from typing import cast
 
@@ -30,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mocap.cli import add_command
+from mocap.cli._footage import footage, open_recording
 
 _IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm"}
 
@@ -77,43 +77,11 @@ def _read(path: Path, flags: int) -> NDArray[np.uint8]:
     return cast(NDArray[np.uint8], img)
 
 
-def _footage(specs: list[str]) -> list[tuple[str, str]]:
-    """``(name, location)`` per recording: a session folder gives its cameras' videos
-    (whatever its ``[videos]`` name: files, image folders, patterns), anything else is one
-    source as ``open_source`` reads it (video file, image folder, glob or ``%d`` pattern).
-    ``name`` is what ``--background DIR/<name>.png`` is looked up by."""
-    out: list[tuple[str, str]] = []
-    for spec in specs:
-        path = Path(spec)
-        if path.is_dir() and (path / "calibration.toml").is_file():
-            from mocap.studio import load_session
-
-            session = load_session(path)
-            out += [(name, str(loc)) for name, loc in session.videos.items()]
-        elif path.exists() or "%" in spec or any(ch in spec for ch in "*?["):
-            out.append((path.stem if path.is_file() else path.name or spec, spec))
-        else:
-            raise FileNotFoundError(
-                f"VIDEOS: {spec!r} is no video file, image folder, image pattern or session "
-                f"folder (one with a calibration.toml)"
-            )
-    return out
-
-
 def _spread_frames(location: str, count: int) -> tuple[list[NDArray[np.uint8]], int, str]:
     """Up to ``count`` frames spread evenly over a recording, at its own size, in BGR;
     with the recording's frame count and a description for messages."""
-    from mocap.studio import FrameSpec, open_source
-
-    with open_source(location) as probe:  # native size: the first frame, unconverted
-        native = probe.native_size()
-    with open_source(location, FrameSpec(native[0], native[1], "bgr")) as src:
-        if not isinstance(src, Sized):  # a camera or a stream: no frames to spread over
-            raise ValueError(f"{src.describe()}: --auto trains on recorded footage; record "
-                             f"it first (a video file or an image folder)")
-        n = len(src)
-        if n < 1:
-            raise ValueError(f"{src.describe()}: no frames")
+    src, n = open_recording(location)
+    with src:
         picks = np.unique(np.linspace(0, n - 1, min(n, count)).astype(int))
         return [src.read(int(i)).copy() for i in picks], n, src.describe()
 
@@ -124,7 +92,7 @@ def run_auto(args: argparse.Namespace) -> int:
     if args.frames < 1:
         raise ValueError(f"--frames: expected a positive count, got {args.frames}")
     frames, silhouettes, backgrounds = [], [], []
-    for name, location in _footage(args.inputs):
+    for name, location in footage(args.inputs, "VIDEOS"):
         spread, n, what = _spread_frames(location, 40)
         if args.background:
             png = Path(args.background) / f"{name}.png"

@@ -91,3 +91,25 @@ def test_footage_that_is_not_there_is_named(tmp_path: Path,
     err = capsys.readouterr().err
     assert str(missing) in err and "image folder" in err
     assert not (tmp_path / "x.toml").exists()
+
+
+def test_background_choose_takes_the_same_footage(synth: Path, tmp_path: Path) -> None:
+    # `mocap background choose` reads footage the way train-color --auto does: the same
+    # frames as a video or as an image folder give the same background, to the bit; a
+    # session folder without session.toml writes one image per camera into background/.
+    _as_images(synth / "cam05.mp4", tmp_path / "img")
+    assert mocap_main(["background", "choose", str(synth / "cam05.mp4"),
+                       "-o", str(tmp_path / "from_video")]) == 0
+    assert mocap_main(["background", "choose", str(tmp_path / "img"),
+                       "-o", str(tmp_path / "from_folder")]) == 0
+    a = cv2.imread(str(tmp_path / "from_video" / "cam05.png"))
+    b = cv2.imread(str(tmp_path / "from_folder" / "img.png"))
+    assert a is not None and b is not None and a.shape == (240, 320, 3)
+    np.testing.assert_array_equal(a, b)
+    folder = tmp_path / "user"
+    folder.mkdir()
+    for name in ("calibration.toml", "cam05.mp4", "cam06.mp4"):
+        shutil.copy(synth / name, folder)
+    assert mocap_main(["background", "choose", str(folder)]) == 0
+    assert {p.name for p in (folder / "background").iterdir()} == {
+        "cam05.png", "cam06.png", "background.json"}

@@ -40,6 +40,7 @@ from rpv_async.wire import (
     AsyncMessage,
     Challenge,
     Control,
+    ControlKind,
     Credit,
     Decoder,
     Event,
@@ -352,7 +353,7 @@ class Link:
     def _refuse(self, reason: str, **details: Any) -> None:
         """Server side: tell the client why (after it proved the secret, or for a version/
         cluster mismatch) and close."""
-        self._send(encode_control("refused", {"reason": reason, **details}))
+        self._send(encode_control(ControlKind.REFUSED, {"reason": reason, **details}))
         self._fail(HandshakeError(reason, peer=self.transport.extra("peer")), graceful=True)
 
     def _on_timeout(self, seconds: float) -> None:
@@ -424,7 +425,7 @@ class Link:
                                   self._nonce, self.want)
             if not verify(expected, ev.mac):
                 # Say no more than "refused" to a peer that cannot prove the secret.
-                self._send(encode_control("refused", {"reason": "handshake refused"}))
+                self._send(encode_control(ControlKind.REFUSED, {"reason": "handshake refused"}))
                 self._fail(HandshakeError("wrong cluster secret",
                                           peer=self.transport.extra("peer")), graceful=True)
                 return
@@ -477,7 +478,7 @@ class Link:
 
     def _client_handshake(self, ev: Event) -> None:
         ep = self.endpoint
-        if isinstance(ev, Control) and ev.kind == "refused":
+        if isinstance(ev, Control) and ev.kind == ControlKind.REFUSED:
             reason = str(ev.data.get("reason", "refused"))
             if "expected" in ev.data:
                 # The server's "expected" is what we asked for; "actual" is what it has.

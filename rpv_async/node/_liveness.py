@@ -165,7 +165,7 @@ class Liveness:
         self.events.append({"pc": pc, "event": "stalled", "silent_ms": round(silent_ms, 1),
                             "frame": node.last_fss - node.me.lag})
         if pc in node.peer_loss.optional:
-            self.report(pc, "stalled", reason)
+            self.report(pc, ControlKind.STALLED, reason)
             if not node.me.is_sync:
                 node.links.send_control(node.conn.cluster.sync, ControlKind.STALLED,
                                         {"pc": pc, "reason": reason})
@@ -192,7 +192,7 @@ class Liveness:
         self.events.append({"pc": pc, "event": "resumed", "frame": node.last_fss - node.me.lag})
         if pc in node.peer_loss.optional:
             if node.me.is_sync:
-                self.report(pc, "resumed", "")
+                self.report(pc, ControlKind.RESUMED, "")
             else:
                 node.links.send_control(node.conn.cluster.sync, ControlKind.RESUMED, {"pc": pc})
 

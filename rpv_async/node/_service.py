@@ -203,6 +203,10 @@ class Node:
     def summary(self) -> dict[str, Any]:
         return self.report.summary()
 
+    def statistics(self) -> dict[str, Any]:
+        """Counters by reason, queue depths and link statistics (see :meth:`summary`)."""
+        return self.report.statistics()
+
     # -- running ------------------------------------------------------------------------
     async def run_in_worker(self, fn: Callable[..., Any], *args: Any) -> Any:
         return await self.loop.run_in_executor(self.executor, fn, *args)

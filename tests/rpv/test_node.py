@@ -262,3 +262,17 @@ def test_rpv_node_reads_its_runtime_options_once_from_its_command_line() -> None
                                {"RPV_PROFILE_DIR": "/env"})
     assert from_env.profile_dir == "/env"  # the documented default of --profile-dir
     assert given.summary() == {"restart_lost": True, "realtime": True, "profile_dir": "/p"}
+
+
+def test_a_node_reports_its_statistics_before_it_runs() -> None:
+    # statistics(): the summary's counters plus the FSS queue depth, on a node built but not
+    # run (nothing due yet, nothing queued, nothing dropped).
+    conn = _load("two_node_small.yaml")
+    node = Node(conn, 2, secret=b"s", run_dir=None)
+    try:
+        stats = node.statistics()
+        assert stats["fss_queue"] == 0
+        assert {k: v for k, v in stats.items() if k != "fss_queue"} == node.summary()
+        assert stats["processed"] == 0 and stats["dropped"] == {}
+    finally:
+        node.executor.shutdown()

@@ -48,10 +48,8 @@ import numpy as np
 
 from mocap.fusion import Method
 from mocap.layout import (
-    BLOB_CONFIDENCE,
-    BLOB_OCCLUDED,
-    BLOB_VISIBLE,
     N_POINTS,
+    decode_blob_rows,
     decode_blobs,
     decode_pose,
     encode_pose,
@@ -62,7 +60,7 @@ from mocap.layout import (
 from mocap.nodes._camera import open_run_input
 from mocap.nodes._stats import StageClock, single_threaded
 from mocap.offline import RunInput
-from mocap.pipeline import FrameResult, Integrator
+from mocap.pipeline import FrameResult, Integrator, doubtful_observations
 from rpv_async.node import AsyncInputs, Inputs, Outputs, TaskContext, task_context
 
 __all__ = [
@@ -244,10 +242,9 @@ def _integrate(inputs: Inputs, outputs: Outputs, state: IntegrateState) -> None:
         elif learned and doubtful is not None:
             # A learned detector's low-confidence points: found, not visible, not occluded
             # (mocap.pipeline.doubtful_observations), and its confidence as view weight.
-            row = np.asarray(arr, dtype=np.float64)
-            confidence[k] = row[:, BLOB_CONFIDENCE]
-            doubtful[k] = (np.isfinite(uv[k]).all(axis=1) & (row[:, BLOB_VISIBLE] <= 0.5)
-                           & (row[:, BLOB_OCCLUDED] <= 0.5))
+            rows = decode_blob_rows(arr)
+            confidence[k] = rows.confidence
+            doubtful[k] = doubtful_observations(rows)
     frame = int(inputs.frame)
     meta = inputs.meta.get("blobs")
     # Capture-to-pose latency: the source's clock, so one host's (as rpv-sim runs it).

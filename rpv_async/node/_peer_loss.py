@@ -147,9 +147,8 @@ class PeerLoss:
         node.dpm.wake()
         if node.me.is_sync:
             self._update_fss_routes()
-        reconnect = getattr(node.links, "reconnect", None)
-        if reconnect is not None and self.restartable(pc):
-            reconnect(pc)  # the restarted node waits for our links before it says ready
+        if self.restartable(pc):
+            node.links.reconnect(pc)  # the restarted node waits for our links before it says ready
         if (node.me.is_sync and not self.restartable(pc) and self._quorum_timer is None
                 and self.quorum_broken() is not None):
             # Fail, but not at once: sources failing together (a bad shared arg, every
